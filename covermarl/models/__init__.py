@@ -1,0 +1,1 @@
+"""covermarl.models."""
