@@ -1,0 +1,25 @@
+"""The one interface every controller acts through: planners and learned actors alike."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from covermarl.env.types import Observation, World
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """Maps a batch observation to actions (E,k) int64 inside `obs.mask`.
+
+    A policy keeps whatever per-env state it needs and resets an env's state where
+    `obs.first` is True. Centralized planners may read `world` (the core's raw state);
+    decentralized ones must only use `obs.grid`, `obs.vector` and `obs.mask`.
+    """
+
+    name: str
+
+    def act(self, obs: Observation, world: World) -> np.ndarray:
+        """Actions (E,k) int64 for the batch."""
+        ...
