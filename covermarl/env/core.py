@@ -58,7 +58,9 @@ class CoverageCore:
        | cover | +10 if moved into a cell with V = 0 |
        | overlap | -min(0.5 V^1.5, 5) if moved into a cell with V >= 1 |
        | energy | -(lambda1 * 1 + lambda2 * 0) for a move attempt, -lambda3 for NoOp |
-       | collision | -10 if the move failed (occupied target), else -1 if a dynamic obstacle in the window is within d_margin (Manhattan) after the move, else 0 |
+       | collision | -10 if the move failed (occupied target); else -1 if a dynamic |
+       |           | obstacle in the window is within d_margin (Manhattan) after the |
+       |           | move; else 0 |
 
        Agents whose battery was already empty get 0 on every term. Total = sum of terms.
     5. battery: a move attempt drains lambda1 * d, a NoOp `idle_drain`; at zero the agent

@@ -17,7 +17,7 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 MAP, STARTS, DYNAMIC = 1, 2, 3
 
 
-def splitmix64(x: np.ndarray | int) -> np.ndarray:
+def splitmix64(x: np.ndarray | np.integer | int) -> np.ndarray:
     """uint64 -> uint64 bijective mix (overflow wraps by design)."""
     with np.errstate(over="ignore"):
         z = np.asarray(x, dtype=np.uint64) + _GOLDEN
