@@ -1,0 +1,78 @@
+"""`covermarl` command line: train | evaluate | render | bench | sweep | reproduce | demo.
+
+Each command lives in its own module exposing `add_arguments(parser)` and `run(args) -> int`;
+only the chosen command's module is imported, so `covermarl bench env` does not load torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": (
+        "covermarl.experiment.demo",
+        "the main job on its defaults: train, evaluate, pictures",
+    ),
+    "train": ("covermarl.experiment.train", "train a learner from a YAML config"),
+    "evaluate": ("covermarl.experiment.evaluate", "held-out evaluation of a policy"),
+    "render": ("covermarl.viz.render", "write an episode animation (GIF)"),
+    "sweep": ("covermarl.experiment.sweep", "run (config x seed) trials locally or on Ray"),
+    "reproduce": ("covermarl.experiment.reproduce", "reproduce the paper's Table 1"),
+}
+BENCHES: dict[str, tuple[str, str]] = {
+    "env": ("covermarl.env.bench", "agent-steps/s of the batched core vs the PettingZoo loop"),
+    "replay": ("covermarl.buffers.bench", "sum-tree sample/update microseconds"),
+    "train": ("covermarl.experiment.bench_train", "env steps/s and updates/s of training"),
+}
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="covermarl",
+        description="Multi-agent coverage path planning with reinforcement learning.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="commands:\n"
+        + "\n".join(f"  {name:<10} {desc}" for name, (_, desc) in COMMANDS.items())
+        + "\n  bench      "
+        + " | ".join(BENCHES)
+        + ": benchmarks (figures, not tests)",
+    )
+    parser.add_argument("command", choices=[*COMMANDS, "bench"])
+    return parser
+
+
+def _load(module: str, prog: str, desc: str) -> tuple[argparse.ArgumentParser, object]:
+    mod = importlib.import_module(module)
+    parser = argparse.ArgumentParser(prog=prog, description=desc)
+    mod.add_arguments(parser)  # type: ignore[attr-defined]
+    return parser, mod
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the `covermarl` script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        _top_parser().print_help()
+        return 0 if argv else 2
+    command, rest = argv[0], argv[1:]
+    if command == "bench":
+        if not rest or rest[0] not in BENCHES:
+            print(f"usage: covermarl bench {{{','.join(BENCHES)}}} ...", file=sys.stderr)
+            return 2
+        module, desc = BENCHES[rest[0]]
+        prog, rest = f"covermarl bench {rest[0]}", rest[1:]
+    elif command in COMMANDS:
+        module, desc = COMMANDS[command]
+        prog = f"covermarl {command}"
+    else:
+        _top_parser().parse_args([command])  # prints the error and exits
+        return 2
+    parser, mod = _load(module, prog, desc)
+    args = parser.parse_args(rest)
+    return int(mod.run(args) or 0)  # type: ignore[attr-defined]
+
+
+if __name__ == "__main__":
+    sys.exit(main())
