@@ -28,9 +28,7 @@ def pil_obs(b: int, z: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.T
     return grid, torch.rand(b, 2, generator=gen)
 
 
-def seq_obs(
-    t: int, b: int, z: int, gen: torch.Generator
-) -> tuple[torch.Tensor, torch.Tensor]:
+def seq_obs(t: int, b: int, z: int, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     grid, vec = etr_obs(t * b, z, gen)
     return grid.reshape(t, b, 3, z, z), vec.reshape(t, b, 4)
 
@@ -223,7 +221,7 @@ def test_wrong_shapes_raise_naming_input() -> None:
     with pytest.raises(ValueError, match="grid"):
         actor.forward_sequence(g[0], v, torch.zeros(3, 2, dtype=torch.bool))
     mlp = MLPActor(25 + 2)
-    pg, pv = pil_obs(2, 5, gen)
+    pg, _ = pil_obs(2, 5, gen)
     with pytest.raises(ValueError, match="obs_dim"):
         mlp(pg, torch.zeros(2, 3))
     with pytest.raises(ValueError, match="grid_shape"):
