@@ -15,7 +15,9 @@ __all__ = ["bench_replay"]
 _BENCH_ENVS = 100  # the storage is filled 100 envs per row so filling takes 1e3 adds, not 1e5
 
 
-def bench_replay(capacity: int = 100_000, batch_size: int = 128, repeats: int = 200) -> dict:
+def bench_replay(
+    capacity: int = 100_000, batch_size: int = 128, repeats: int = 200
+) -> dict[str, float]:
     """Time PER ``sample`` and ``update_priorities`` on a full storage of ``capacity`` items.
 
     The storage (one uint8 per item, ``ceil(capacity / 100)`` rows x 100 envs) is filled and

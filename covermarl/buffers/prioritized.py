@@ -15,8 +15,8 @@ all weights lie in ``(0, 1]``.
 Conventions:
     * ``update_priorities`` takes the raw magnitudes ``|δ|`` (non-negative, finite) and applies
       ``(|δ| + eps) ** alpha`` itself. ``|δ| = 0`` is fine (eps keeps the priority positive);
-      negative, NaN or infinite values raise ValueError, and ``eps`` values whose priority
-      would be 0 are rejected at construction.
+      negative, NaN or infinite values raise ValueError. With ``eps > 0`` (checked at
+      construction) and ``alpha <= 1`` every priority is ``>= min(eps, 1) > 0``.
     * MADDPG has k critics, so one transition has k TD errors: the learner passes the mean
       ``|δ|`` over agents. For sequences, `combine_td_errors` then reduces the time axis.
     * New items get the current maximum priority (initially 1), so each is seen at least
@@ -105,8 +105,6 @@ class PriorityCore:
         beta_steps = check_positive_int(beta_steps, "beta_steps", minimum=0)
         if not (isinstance(eps, int | float) and math.isfinite(eps) and eps > 0.0):
             raise ValueError(f"eps must be a finite number > 0, got {eps!r}")
-        if float(eps) ** float(alpha) <= 0.0:
-            raise ValueError(f"eps={eps} gives priority eps**alpha = 0 (underflow); raise eps")
         if not isinstance(stratified, bool):
             raise TypeError(f"stratified must be a bool, got {type(stratified).__name__}")
         self.alpha = float(alpha)
@@ -354,7 +352,9 @@ class PrioritizedSampler:
             ValueError: another sampler kind, other hyperparameters or another size.
         """
         if state.get("kind") != "prioritized":
-            raise ValueError(f"expected a prioritized sampler state, got {state.get('kind')!r}")
+            raise ValueError(
+                f"expected a prioritized sampler state, got kind {state.get('kind')!r}"
+            )
         seen = check_positive_int(state.get("seen"), "seen", minimum=0)
         self._core.load_state_dict(state)
         self._seen = seen

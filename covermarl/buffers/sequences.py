@@ -263,7 +263,7 @@ class SequenceSampler:
             ValueError: another kind, other window settings, or mismatched PER state.
         """
         if state.get("kind") != "sequence":
-            raise ValueError(f"expected a sequence sampler state, got {state.get('kind')!r}")
+            raise ValueError(f"expected a sequence sampler state, got kind {state.get('kind')!r}")
         for name in ("seq_len", "burn_in", "prioritized"):
             if state.get(name) != getattr(self, name):
                 raise ValueError(

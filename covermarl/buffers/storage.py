@@ -155,8 +155,9 @@ class Storage:
 
         Args:
             step: ``{key: array (E, *shape)}`` with exactly the spec's keys. A value's dtype
-                must cast to the spec dtype under NumPy's ``same_kind`` rule (int64 -> uint8
-                and float64 -> float32 are accepted; float -> int or int -> bool are not).
+                must cast to the spec dtype under NumPy's ``same_kind`` rule, or be integer
+                into integer (so int64 -> uint8 and float64 -> float32 are accepted; float ->
+                int and int -> bool are not, they would hide a bug).
 
         Raises:
             ValueError: missing or unknown keys, or a value of the wrong shape (names the key).
@@ -178,10 +179,10 @@ class Storage:
             expected = (self._num_envs, *shape)
             if value.shape != expected:
                 raise ValueError(f"step[{key!r}] has shape {value.shape}, expected {expected}")
-            if not np.can_cast(value.dtype, dtype, casting="same_kind"):
+            if not _castable(value.dtype, dtype):
                 raise TypeError(
                     f"step[{key!r}] has dtype {value.dtype}, which does not cast to the "
-                    f"spec dtype {dtype} (same_kind rule)"
+                    f"spec dtype {dtype} (same_kind rule, or integer to integer)"
                 )
             values[key] = value
         row = self._cursor
@@ -289,6 +290,12 @@ class Storage:
         for key, arr in data.items():
             np.copyto(self._data[key], arr)
         self._cursor, self._steps_filled, self._steps_added = cursor, filled, added
+
+
+def _castable(src: np.dtype[Any], dst: np.dtype[Any]) -> bool:
+    """Whether ``add`` accepts a value of dtype ``src`` for a spec of dtype ``dst``."""
+    both_int = src.kind in "iu" and dst.kind in "iu"
+    return both_int or bool(np.can_cast(src, dst, casting="same_kind"))
 
 
 def _parse_spec(key: str, spec: object) -> tuple[tuple[int, ...], np.dtype[Any]]:

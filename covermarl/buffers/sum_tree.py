@@ -8,9 +8,11 @@ cpprb brings its own buffer. Sixty lines of NumPy that descend the tree level by
 whole batch do the job with no dependency.
 
 Measured (``python -c "from covermarl.buffers.bench import bench_replay;
-print(bench_replay())"``, 2-core CPU, NumPy 2.4): with 1e5 stored items and batches of 128,
-prioritized ``sample`` takes about 70 µs and ``update_priorities`` about 95 µs per batch
-(median of 200 calls); a uniform sample takes about 4 µs.
+print(bench_replay())"``, 2-core Intel Xeon CPU, NumPy 2.4.6): with 1e5 stored items and
+batches of 128, a prioritized ``sample`` takes about 95 µs and ``update_priorities`` about
+120 µs per batch, validation included (medians of 200 calls; up to 1.5x more while other jobs
+share the cores); a uniform sample takes about 11 µs. The level loop dominates: 17 levels of
+a few fancy-indexing operations each.
 
 Layout: ``P = next power of two >= capacity`` leaves live at array positions ``[P, 2P)``; node
 ``n`` has children ``2n`` and ``2n + 1``; the root is node 1. Unused leaves hold 0 and can
