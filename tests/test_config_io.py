@@ -1,0 +1,74 @@
+"""Config plumbing: dict/YAML <-> dataclasses, unknown keys, overrides."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import pytest
+
+from covermarl.config_io import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
+
+
+@dataclass(frozen=True)
+class Inner:
+    """Test section."""
+
+    rate: float = 0.5
+    """A float."""
+    sizes: tuple[int, ...] = (1, 2)
+    """A tuple."""
+
+
+@dataclass(frozen=True)
+class Outer:
+    """Test config."""
+
+    name: str = "x"
+    """A string."""
+    inner: Inner = Inner()
+    """A section."""
+    limit: int | None = None
+    """Optional."""
+
+
+def test_round_trip_nested() -> None:
+    cfg = from_dict(Outer, {"name": "y", "inner": {"rate": 1, "sizes": [3, 4]}, "limit": 7})
+    assert cfg == Outer(name="y", inner=Inner(rate=1.0, sizes=(3, 4)), limit=7)
+    assert isinstance(cfg.inner.rate, float)
+    assert from_dict(Outer, to_dict(cfg)) == cfg
+
+
+def test_unknown_key_names_the_key() -> None:
+    with pytest.raises(ConfigError, match="bogus"):
+        from_dict(Outer, {"bogus": 1})
+    with pytest.raises(ConfigError, match=r"inner.*ratee"):
+        from_dict(Outer, {"inner": {"ratee": 1}})
+
+
+def test_wrong_types_raise() -> None:
+    with pytest.raises(ConfigError, match="limit"):
+        from_dict(Outer, {"limit": "many"})
+    with pytest.raises(ConfigError, match="rate"):
+        from_dict(Outer, {"inner": {"rate": True}})
+    with pytest.raises(ConfigError, match="name"):
+        from_dict(Outer, {"name": 3})
+
+
+def test_overrides_parse_yaml_values() -> None:
+    data = apply_overrides({"inner": {"rate": 0.5}}, ["inner.rate=0.25", "limit=3", "name=z"])
+    assert data == {"inner": {"rate": 0.25}, "limit": 3, "name": "z"}
+    with pytest.raises(ConfigError, match="key=value"):
+        apply_overrides({}, ["novalue"])
+
+
+def test_load_yaml_errors(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_yaml(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("a: [1, 2\n")
+    with pytest.raises(ConfigError, match="invalid YAML"):
+        load_yaml(bad)
+    lst = tmp_path / "list.yaml"
+    lst.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        load_yaml(lst)
