@@ -1,0 +1,233 @@
+"""Evaluation metrics: pure functions of one recorded episode (`Trajectory`).
+
+Definitions (all documented in docs/evaluation.md):
+
+- coverage % = 100 · covered / free cells, covered = cells with V_tot >= 1 (start cells count).
+  `coverage_pct` is at the end of the episode, `coverage_pct_half` after step
+  `max_steps // 2` (or at the end if the episode finished earlier).
+- steps_to_X (makespan) = first step count t with coverage >= X %; t = 0 is the reset state.
+  Not reached within the episode = censored: `None` with `reached_X = False`.
+- lower bound = ceil((free - k) / k): each agent covers at most one new cell per step and the
+  k start cells are covered at reset.
+- overlap ratio = revisits / successful moves, a revisit being a successful move into a cell
+  with V_tot >= 1; 0 when no agent moved.
+- collisions / near_obstacle = counts of -10 / -1 collision-term events over agents and steps;
+  energy = battery drained, summed over agents; battery_depletions = agents whose battery ran
+  out; return = mean over agents of the episode sum of the extrinsic reward, and
+  `return_<term>` the same for each reward term. Intrinsic rewards never enter evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from covermarl.env.types import REWARD_TERMS
+from covermarl.experiment.stats import mean_ci, mean_ci_columns
+
+THRESHOLDS = (90, 95, 100)
+"""Coverage levels (%) whose makespan is reported as `steps_to_<X>`."""
+
+MAKESPAN_METRICS = tuple(f"steps_to_{x}" for x in THRESHOLDS)
+"""Censored metrics: summarised over the episodes that reached the level."""
+
+TERM_METRICS = tuple(f"return_{name}" for name in REWARD_TERMS)
+"""Per-term returns, in `REWARD_TERMS` order."""
+
+SUMMARY_METRICS = (
+    "coverage_pct",
+    "coverage_pct_half",
+    *MAKESPAN_METRICS,
+    "overlap_ratio",
+    "collisions",
+    "near_obstacle",
+    "energy",
+    "battery_depletions",
+    "return",
+    "lower_bound_steps",
+    *TERM_METRICS,
+    "length",
+)
+"""Keys of `summary` that hold `{"mean", "ci95", "n"}` (makespans add `censored`)."""
+
+
+@dataclass
+class Trajectory:
+    """One recorded episode of k agents, T steps (T = episode length <= max_steps).
+
+    covered (T+1,) int64: cells with V_tot >= 1 after each step (index 0 = after reset).
+    moved, collided, near_obstacle, depleted (T,k) bool and energy (T,k) float: the
+    `StepResult` fields of this env. reward_terms (T,k,4) float in `REWARD_TERMS` order.
+    visits (H,W) int and static (H,W) bool: the final V_tot map and obstacles (optional).
+    """
+
+    seed: int
+    free_cells: int
+    n_agents: int
+    max_steps: int
+    covered: np.ndarray
+    moved: np.ndarray
+    collided: np.ndarray
+    near_obstacle: np.ndarray
+    energy: np.ndarray
+    depleted: np.ndarray
+    reward_terms: np.ndarray
+    terminated: bool
+    visits: np.ndarray | None = None
+    static: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        t = self.length
+        k = self.n_agents
+        if self.covered.shape != (t + 1,):
+            raise ValueError(f"covered must have shape (T+1,), got {self.covered.shape}")
+        for name in ("moved", "collided", "near_obstacle", "energy", "depleted"):
+            shape = getattr(self, name).shape
+            if shape != (t, k):
+                raise ValueError(f"{name} must have shape (T, k) = {(t, k)}, got {shape}")
+        if self.reward_terms.shape != (t, k, len(REWARD_TERMS)):
+            raise ValueError(
+                f"reward_terms must have shape (T, k, {len(REWARD_TERMS)}), "
+                f"got {self.reward_terms.shape}"
+            )
+        if self.free_cells < 1:
+            raise ValueError(f"free_cells must be >= 1, got {self.free_cells}")
+        if t > self.max_steps:
+            raise ValueError(f"episode of {t} steps exceeds max_steps {self.max_steps}")
+        if (np.diff(self.covered) < 0).any() or self.covered.max() > self.free_cells:
+            raise ValueError("covered must be non-decreasing and at most free_cells")
+
+    @property
+    def length(self) -> int:
+        """T, the number of steps the episode ran."""
+        return int(self.moved.shape[0])
+
+
+def coverage_pct_curve(traj: Trajectory, horizon: int | None = None) -> np.ndarray:
+    """(horizon+1,) float64 coverage % after each step 0..horizon (default max_steps);
+    steps after the episode ended hold the final coverage (the env is frozen then)."""
+    horizon = traj.max_steps if horizon is None else horizon
+    curve = np.empty(horizon + 1, dtype=np.float64)
+    n = min(horizon + 1, traj.covered.size)
+    curve[:n] = traj.covered[:n]
+    curve[n:] = traj.covered[-1]
+    return 100.0 * curve / traj.free_cells
+
+
+def coverage_pct_at(traj: Trajectory, step: int) -> float:
+    """Coverage % after `step` steps (the final coverage when the episode ended earlier)."""
+    if step < 0:
+        raise ValueError(f"step must be >= 0, got {step}")
+    i = min(step, traj.length)
+    return 100.0 * float(traj.covered[i]) / traj.free_cells
+
+
+def steps_to_coverage(traj: Trajectory, pct: float) -> int | None:
+    """First step count t with coverage >= pct %, or None when never reached (censored).
+
+    Compared in integers (covered · 100 >= pct · free) so 95% of 20 cells is exactly 19.
+    """
+    if not 0.0 < pct <= 100.0:
+        raise ValueError(f"pct must be in (0, 100], got {pct}")
+    hit = np.flatnonzero(traj.covered * 100 >= pct * traj.free_cells)
+    return int(hit[0]) if hit.size else None
+
+
+def lower_bound_steps(free_cells: int, n_agents: int) -> int:
+    """Makespan lower bound ceil((free - k) / k) for full coverage (0 if k >= free)."""
+    if n_agents < 1 or free_cells < 1:
+        raise ValueError(f"need n_agents >= 1 and free_cells >= 1, got {n_agents}, {free_cells}")
+    return max(0, -(-(free_cells - n_agents) // n_agents))
+
+
+def revisits(traj: Trajectory) -> int:
+    """Successful moves into a cell with V_tot >= 1.
+
+    Each successful move into an uncovered cell covers exactly one new cell (targets of
+    successful moves are distinct), so revisits = moves - newly covered cells.
+    """
+    return int(traj.moved.sum()) - int(traj.covered[-1] - traj.covered[0])
+
+
+def overlap_ratio(traj: Trajectory) -> float:
+    """revisits / successful moves; 0.0 when no agent moved."""
+    moves = int(traj.moved.sum())
+    return revisits(traj) / moves if moves else 0.0
+
+
+def returns(traj: Trajectory) -> dict[str, float]:
+    """Mean over agents of the episode sum: `return` (total) and `return_<term>`."""
+    per_term = traj.reward_terms.sum(0).mean(0)  # (4,) mean over agents of the sum over steps
+    out = {"return": float(traj.reward_terms.sum(-1).sum(0).mean())}
+    out.update({f"return_{n}": float(v) for n, v in zip(REWARD_TERMS, per_term, strict=True)})
+    return out
+
+
+def episode_metrics(traj: Trajectory) -> dict[str, Any]:
+    """The per-episode metric object of the evaluation report (JSON-ready values)."""
+    out: dict[str, Any] = {
+        "seed": int(traj.seed),
+        "length": traj.length,
+        "terminated": bool(traj.terminated),
+        "free_cells": int(traj.free_cells),
+        "n_agents": int(traj.n_agents),
+        "coverage_pct": coverage_pct_at(traj, traj.length),
+        "coverage_pct_half": coverage_pct_at(traj, traj.max_steps // 2),
+    }
+    for x in THRESHOLDS:
+        s = steps_to_coverage(traj, x)
+        out[f"steps_to_{x}"] = s
+        out[f"reached_{x}"] = s is not None
+    out["lower_bound_steps"] = lower_bound_steps(traj.free_cells, traj.n_agents)
+    out["moves"] = int(traj.moved.sum())
+    out["revisits"] = revisits(traj)
+    out["overlap_ratio"] = overlap_ratio(traj)
+    out["collisions"] = int(traj.collided.sum())
+    out["near_obstacle"] = int(traj.near_obstacle.sum())
+    out["energy"] = float(traj.energy.sum())
+    out["battery_depletions"] = int(traj.depleted.sum())
+    out.update(returns(traj))
+    return out
+
+
+def _none_if_nan(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
+
+
+def summary_entry(values: Sequence[float | None]) -> dict[str, Any]:
+    """`{"mean", "ci95": [low, high], "n"}` over the non-None values, plus `censored` (the
+    number of None values). Undefined numbers (no values, or n = 1 bounds) are None."""
+    defined = [float(v) for v in values if v is not None]
+    mean, low, high = mean_ci(defined)
+    return {
+        "mean": _none_if_nan(mean),
+        "ci95": [_none_if_nan(low), _none_if_nan(high)],
+        "n": len(defined),
+        "censored": len(values) - len(defined),
+    }
+
+
+def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Summary of per-episode metric objects: one `summary_entry` per `SUMMARY_METRICS` key.
+
+    Makespans are means over the episodes that reached the level; `censored` counts the
+    others. For every other metric `censored` is 0.
+    """
+    if not episodes:
+        raise ValueError("cannot summarise zero episodes")
+    return {key: summary_entry([ep[key] for ep in episodes]) for key in SUMMARY_METRICS}
+
+
+def coverage_curve_summary(trajs: Sequence[Trajectory], horizon: int) -> dict[str, Any]:
+    """Mean coverage % per step 0..horizon over episodes, with its 95% band:
+    `{"mean": [T+1], "ci95": [[low T+1], [high T+1]]}` (None where undefined)."""
+    curves = np.stack([coverage_pct_curve(t, horizon) for t in trajs])  # (n, T+1)
+    mean, low, high = mean_ci_columns(curves)
+    return {
+        "mean": [_none_if_nan(v) for v in mean],
+        "ci95": [[_none_if_nan(v) for v in low], [_none_if_nan(v) for v in high]],
+    }
