@@ -34,6 +34,8 @@ class EnvConfig:
     """Fixed (row, col) start per agent; None = distinct random free cells per episode."""
     n_dynamic_obstacles: int = 0
     """Obstacles doing a seeded random walk over free cells, moving before the agents."""
+    dynamic_starts: tuple[tuple[int, int], ...] | None = None
+    """Fixed (row, col) start per dynamic obstacle; None = random free cells per episode."""
     max_steps: int = 90
     """Horizon: the episode is truncated after this many steps (paper: 90 / 140)."""
     observation: ObservationKind = "etr"
@@ -117,6 +119,24 @@ class EnvConfig:
                     raise ConfigError(f"agent start {(r, c)} is outside the grid")
                 if self.layout is not None and self.layout[r][c] == "#":
                     raise ConfigError(f"agent start {(r, c)} is on a static obstacle")
+        if self.dynamic_starts is not None:
+            dyn = tuple((int(r), int(c)) for r, c in self.dynamic_starts)
+            object.__setattr__(self, "dynamic_starts", dyn)
+            if len(dyn) != self.n_dynamic_obstacles:
+                raise ConfigError(
+                    f"dynamic_starts has {len(dyn)} cells for {self.n_dynamic_obstacles} "
+                    "dynamic obstacles"
+                )
+            if len(set(dyn)) != len(dyn):
+                raise ConfigError(f"dynamic_starts are not distinct: {dyn}")
+            clash = sorted(set(dyn) & set(self.agent_starts or ()))
+            if clash:
+                raise ConfigError(f"dynamic_starts {clash} are also agent starts")
+            for r, c in dyn:
+                if not (0 <= r < self.height and 0 <= c < self.width):
+                    raise ConfigError(f"dynamic obstacle start {(r, c)} is outside the grid")
+                if self.layout is not None and self.layout[r][c] == "#":
+                    raise ConfigError(f"dynamic obstacle start {(r, c)} is on a static obstacle")
 
     def free_cell_count(self) -> int:
         """Free cells of the map this config produces (fixed layout or generator count)."""

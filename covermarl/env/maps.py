@@ -111,24 +111,39 @@ def generate_static(config: EnvConfig, keys: np.ndarray, eps: np.ndarray) -> np.
 def sample_starts(
     config: EnvConfig, static: np.ndarray, keys: np.ndarray, eps: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Agent starts (D,k,2) and dynamic-obstacle starts (D,m,2) on distinct free cells."""
+    """Agent starts (D,k,2) and dynamic-obstacle starts (D,m,2) on distinct free cells.
+
+    Fixed `agent_starts` / `dynamic_starts` are used as given (and their cells excluded from
+    the random draws); the rest are the free cells of lowest hash priority.
+    """
     d, h, w = static.shape
     k, m = config.n_agents, config.n_dynamic_obstacles
     cells = np.arange(h * w)
+    rows = np.arange(d)[:, None]
     prio = hrng.hash_uniform(keys[:, None], eps[:, None], hrng.STARTS, cells[None, :])
     prio[static.reshape(d, -1)] = np.inf
+    fixed_agents = fixed_dyn = None
     if config.agent_starts is not None:
-        agents = np.broadcast_to(np.array(config.agent_starts, dtype=np.int64), (d, k, 2)).copy()
-        if static[np.arange(d)[:, None], agents[..., 0], agents[..., 1]].any():
+        fixed_agents = np.broadcast_to(np.array(config.agent_starts, np.int64), (d, k, 2)).copy()
+        if static[rows, fixed_agents[..., 0], fixed_agents[..., 1]].any():
             raise MapGenerationError("an agent start lies on a static obstacle")
-        np.put_along_axis(prio, agents[..., 0] * w + agents[..., 1], np.inf, axis=1)
-        picks = np.argsort(prio, axis=1, kind="stable")[:, :m]
-        dyn_flat = picks
-    else:
-        picks = np.argsort(prio, axis=1, kind="stable")[:, : k + m]
-        agents = np.stack(np.divmod(picks[:, :k], w), axis=-1).astype(np.int64)
-        dyn_flat = picks[:, k:]
-    if not np.isfinite(np.take_along_axis(prio, dyn_flat, axis=1)).all():
+        np.put_along_axis(prio, fixed_agents[..., 0] * w + fixed_agents[..., 1], np.inf, axis=1)
+    if config.dynamic_starts is not None:
+        dyn_cells = np.array(config.dynamic_starts, np.int64).reshape(m, 2)
+        fixed_dyn = np.broadcast_to(dyn_cells, (d, m, 2)).copy()
+        if static[rows, fixed_dyn[..., 0], fixed_dyn[..., 1]].any():
+            raise MapGenerationError("a dynamic obstacle start lies on a static obstacle")
+        np.put_along_axis(prio, fixed_dyn[..., 0] * w + fixed_dyn[..., 1], np.inf, axis=1)
+    n_agents = 0 if fixed_agents is not None else k
+    n_dyn = 0 if fixed_dyn is not None else m
+    picks = np.argsort(prio, axis=1, kind="stable")[:, : n_agents + n_dyn]
+    if not np.isfinite(np.take_along_axis(prio, picks, axis=1)).all():
         raise MapGenerationError(f"{k} agents + {m} obstacles exceed the free cells")
-    dyn = np.stack(np.divmod(dyn_flat, w), axis=-1).astype(np.int64).reshape(d, m, 2)
+    agents = fixed_agents
+    if agents is None:
+        agents = np.stack(np.divmod(picks[:, :k], w), axis=-1).astype(np.int64)
+    dyn = fixed_dyn
+    if dyn is None:
+        dyn_flat = picks[:, n_agents:]
+        dyn = np.stack(np.divmod(dyn_flat, w), axis=-1).astype(np.int64).reshape(d, m, 2)
     return agents, dyn

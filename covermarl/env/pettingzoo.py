@@ -1,0 +1,269 @@
+"""PettingZoo `ParallelEnv` face of the coverage environment: a thin adapter over one
+`CoverageCore(config, num_envs=1)`. No rule lives here; see `CoverageCore` for the rules."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from gymnasium import logger, spaces
+from pettingzoo import ParallelEnv
+
+from covermarl.config_io import ConfigError
+from covermarl.env.config import EnvConfig
+from covermarl.env.core import CoverageCore, EnvStateError
+from covermarl.env.render import ansi_frame, rgb_frame
+from covermarl.env.types import N_ACTIONS, NOOP, REWARD_TERMS, Observation
+
+_RESET_OPTIONS = ("layout", "agent_starts")
+
+
+class CoverageParallelEnv(ParallelEnv):  # type: ignore[misc]
+    """Multi-agent coverage path planning on a grid (paper sections 3 and 5.1).
+
+    `CoverageParallelEnv(render_mode=None, **fields)` takes the `EnvConfig` field names
+    (unknown names raise `ConfigError`), or a ready `config=EnvConfig(...)`.
+
+    **Agents.** `agent_0 .. agent_{k-1}`. An agent whose battery runs empty is terminated and
+    removed from `agents` after that step; it stays on its cell as an obstacle (the adapter
+    plays NoOp for it). When the episode ends (terminated or truncated) `agents` is empty.
+
+    **Actions.** `Discrete(5)`:
+
+    | index | action | effect |
+    | --- | --- | --- |
+    | 0 | Up | row - 1 |
+    | 1 | Down | row + 1 |
+    | 2 | Left | col - 1 |
+    | 3 | Right | col + 1 |
+    | 4 | NoOp | stay (always allowed) |
+
+    A move off the grid or into a static obstacle is masked, as is every move of an agent with
+    an empty battery. A masked action raises `ValueError` naming the agent and the action
+    (`invalid_action="raise"`, default) or is played as NoOp (`"noop"`). Moves are
+    simultaneous; a move fails (the agent stays, collision penalty) when its target holds a
+    dynamic obstacle or an agent that stays, is also the target of a lower-index agent, or is
+    a swap with another agent.
+
+    **Observation** per agent, a `Dict`:
+    - `"observation"`: `Box(float32, (C*z*z + V,))` = concat(grid.ravel(), vector) where the
+      z x z window is centred on the agent, cells outside the grid read as static obstacle,
+      and grid is channel-major `(C, z, z)`:
+      - `observation="pil"` (C=1, V=2): codes 0 free, 1 static/outside, 2 dynamic obstacle,
+        3 agent (the centre is the agent itself); vector = (row/(H-1), col/(W-1)).
+      - `observation="etr"` (C=3, V=4): channel 0 occupancy (1 agent incl. the centre,
+        2 dynamic obstacle), channel 1 static obstacle (1, incl. outside), channel 2 visit
+        count min(V_tot, 255); vector = (row/(H-1), col/(W-1), coverage fraction, battery
+        fraction (1 when unlimited)).
+    - `"action_mask"`: `Box(int8, (5,))`, 1 = allowed, in the action order above.
+
+    **State** (`state()`, `state_space`): `Box(float32, (5*H*W + 2 + 3k,))` =
+    concat(state_grid.ravel(), state_vector): channels (agents as 1 + index, dynamic
+    obstacles, static obstacles, visits clipped to 255, covered mask) each H x W row-major,
+    then (coverage, t / max_steps) and per agent (row/(H-1), col/(W-1), battery fraction).
+
+    **Rewards** per agent and step, V = V_tot of the entered cell before this step's visit
+    (V_tot counts entries by any agent; start cells count 1):
+
+    | term | value (defaults) |
+    | --- | --- |
+    | cover | +10 for a successful move into a cell with V = 0 |
+    | overlap | -min(0.5 V^1.5, 5) for a successful move into a cell with V >= 1 |
+    | energy | -(0.11 d + 0 theta) = -0.11 for a move attempt, -0.15 for NoOp |
+    | collision | -10 if the move failed on an occupied target, else -1 if a dynamic |
+    |           | obstacle inside the window is within `d_margin` (Manhattan) after the |
+    |           | move, else 0 |
+
+    The reward is the sum of the four; every coefficient is an `EnvConfig` field (table in
+    `CoverageCore`). `infos[agent]` = `{"reward_terms": {"cover", "overlap", "energy",
+    "collision"}: float, "coverage": float, "battery": float}` (battery left, `inf` when
+    unlimited).
+
+    **Dynamic obstacles** move first each step: a seeded random walk to a free neighbouring
+    cell not held by an agent or another obstacle (or they stay).
+
+    **Termination.** All agents terminate when every free cell is covered or every agent's
+    battery is empty; all are truncated after `max_steps` steps. A move drains
+    `lambda1 * 1` of battery, a NoOp `idle_drain`.
+
+    **Reset.** `reset(seed=None, options=None)`: `seed` fixes the episode (same seed, same
+    episode); None continues the env's episode sequence. `options` may hold `layout` (rows of
+    `#`/`.`) and `agent_starts` (list of (row, col)); they apply to that reset only (the next
+    reset without them returns to the constructor's config). Other option keys are ignored.
+
+    **Render.** `render_mode="rgb_array"`: `(H*16, W*16, 3) uint8`; `"ansi"`: a string (see
+    `covermarl.env.render`).
+    """
+
+    metadata = {  # noqa: RUF012  (PettingZoo reads it as a plain class attribute)
+        "name": "covermarl_coverage_v0",
+        "render_modes": ["rgb_array", "ansi"],
+        "render_fps": 4,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self, render_mode: str | None = None, config: EnvConfig | None = None, **fields: Any
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
+            )
+        if config is not None and fields:
+            raise ConfigError(f"give either config or fields, not both (fields: {sorted(fields)})")
+        self.render_mode = render_mode
+        self.base_config = config if config is not None else EnvConfig.from_dict(fields)
+        self.config = self.base_config
+        self.core = CoverageCore(self.config, num_envs=1, autoreset=False)
+        k = self.config.n_agents
+        self.possible_agents = [f"agent_{i}" for i in range(k)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._obs_spaces = {a: self._make_obs_space() for a in self.possible_agents}
+        self._act_spaces = {a: spaces.Discrete(N_ACTIONS) for a in self.possible_agents}
+        self.state_space = self._make_state_space()
+        self._obs: Observation | None = None
+
+    # ------------------------------------------------------------------ spaces
+    def _make_obs_space(self) -> spaces.Dict:
+        c, z, _ = self.core.grid_shape
+        if self.config.observation == "pil":
+            grid_high = np.full((c, z, z), 3.0, dtype=np.float32)
+        else:
+            grid_high = np.empty((c, z, z), dtype=np.float32)
+            grid_high[0], grid_high[1], grid_high[2] = 2.0, 1.0, 255.0
+        high = np.concatenate([grid_high.ravel(), np.ones(self.core.vector_dim, np.float32)])
+        return spaces.Dict(
+            {
+                "observation": spaces.Box(0.0, high, dtype=np.float32),
+                "action_mask": spaces.Box(0, 1, (N_ACTIONS,), dtype=np.int8),
+            }
+        )
+
+    def _make_state_space(self) -> spaces.Box:
+        _, h, w = self.core.state_shape
+        grid_high = np.empty((5, h, w), dtype=np.float32)
+        grid_high[0] = self.config.n_agents
+        grid_high[1], grid_high[2], grid_high[3], grid_high[4] = 1.0, 1.0, 255.0, 1.0
+        high = np.concatenate([grid_high.ravel(), np.ones(self.core.state_vector_dim, np.float32)])
+        return spaces.Box(0.0, high, dtype=np.float32)
+
+    def observation_space(self, agent: str) -> spaces.Dict:
+        """The (cached, always the same object) observation space of `agent`."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        """The (cached) `Discrete(5)` action space of `agent`."""
+        return self._act_spaces[agent]
+
+    # ------------------------------------------------------------------ episode
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        """Start an episode -> (observations, infos) for every agent (see the class doc)."""
+        changes = {key: options[key] for key in _RESET_OPTIONS if options and key in options}
+        config = self.base_config.replace(**changes) if changes else self.base_config
+        if config != self.config:
+            self.config = config
+            self.core = CoverageCore(config, num_envs=1, autoreset=False)
+            self._check_shapes()
+        self._obs = self.core.reset(seed)
+        self.agents = list(self.possible_agents)
+        zeros = np.zeros((1, self.config.n_agents, len(REWARD_TERMS)), dtype=np.float32)
+        return self._agent_obs(self.agents), self._infos(self.agents, zeros)
+
+    def _check_shapes(self) -> None:
+        """Reset options may not change the spaces (grid size and team size are fixed)."""
+        if self.core.state_shape != (5, self.base_config.height, self.base_config.width):
+            raise ConfigError(
+                f"reset layout is {self.config.height}x{self.config.width}, but this env was "
+                f"built {self.base_config.height}x{self.base_config.width}; its spaces cannot "
+                "change (make a new env)"
+            )
+
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[
+        dict[str, dict[str, np.ndarray]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, Any]],
+    ]:
+        """One step: actions {agent: int} for the agents in `agents` -> (observations,
+        rewards, terminations, truncations, infos) for those agents."""
+        if self._obs is None:
+            raise EnvStateError("step() called before reset()")
+        if not self.agents:
+            raise EnvStateError("step() called after the episode ended; call reset()")
+        unknown = sorted(set(actions) - set(self.possible_agents))
+        if unknown:
+            raise KeyError(f"actions for unknown agents {unknown}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise KeyError(f"no action for live agents {missing}")
+        a = np.full((1, self.config.n_agents), NOOP, dtype=np.int64)
+        for agent in self.agents:  # removed (terminated) agents keep playing NoOp
+            act = np.asarray(actions[agent])
+            if act.shape != () or not np.issubdtype(act.dtype, np.integer):
+                raise TypeError(f"action of {agent} must be one integer, got {actions[agent]!r}")
+            a[0, self._index[agent]] = int(act)
+        live = self.agents
+        result = self.core.step(a)
+        self._obs = result.obs
+        rewards = {ag: float(result.reward[0, self._index[ag]]) for ag in live}
+        trunc = bool(result.truncated[0])
+        terminations = {ag: bool(result.agent_terminated[0, self._index[ag]]) for ag in live}
+        truncations = {ag: trunc and not terminations[ag] for ag in live}
+        obs = self._agent_obs(live)
+        infos = self._infos(live, result.reward_terms)
+        self.agents = [ag for ag in live if not (terminations[ag] or truncations[ag])]
+        if result.terminated[0] or trunc:
+            self.agents = []
+        return obs, rewards, terminations, truncations, infos
+
+    def _agent_obs(self, agents: list[str]) -> dict[str, dict[str, np.ndarray]]:
+        assert self._obs is not None
+        o = self._obs
+        out = {}
+        for ag in agents:
+            i = self._index[ag]
+            flat = np.concatenate([o.grid[0, i].ravel(), o.vector[0, i]]).astype(np.float32)
+            out[ag] = {"observation": flat, "action_mask": o.mask[0, i].astype(np.int8)}
+        return out
+
+    def _infos(self, agents: list[str], terms: np.ndarray) -> dict[str, dict[str, Any]]:
+        w = self.core.world
+        cov = float(w.covered[0] / w.free_cells[0])
+        out = {}
+        for ag in agents:
+            i = self._index[ag]
+            out[ag] = {
+                "reward_terms": {n: float(terms[0, i, j]) for j, n in enumerate(REWARD_TERMS)},
+                "coverage": cov,
+                "battery": float(w.battery[0, i]) if np.isfinite(w.battery[0, i]) else math.inf,
+            }
+        return out
+
+    # ------------------------------------------------------------------ views
+    def state(self) -> np.ndarray:
+        """Global state (5*H*W + 2 + 3k,) float32 for a centralized critic (class doc)."""
+        if self._obs is None:
+            raise EnvStateError("state() called before reset()")
+        o = self._obs
+        return np.concatenate([o.state_grid[0].ravel(), o.state_vector[0]]).astype(np.float32)
+
+    def render(self) -> np.ndarray | str | None:
+        """A frame of the current state in `render_mode` (None, with a warning, without one)."""
+        if self._obs is None:
+            raise EnvStateError("render() called before reset()")
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if self.render_mode == "ansi":
+            return ansi_frame(self.core.world, 0)
+        return rgb_frame(self.core.world, 0)
+
+    def close(self) -> None:
+        """Nothing to release (no windows, no files)."""
