@@ -1,0 +1,538 @@
+"""`covermarl sweep`: (config x seed) trials on a local process pool or on Ray.
+
+Every (config, seed) pair is one independent trial with its own run folder
+`<out>/<config stem>/seed_<s>/`. A trial is a module-level callable (so it pickles)
+
+    trial_fn(config_path: str, seed: int, run_dir: str, overrides: tuple[str, ...]) -> dict
+
+returning a JSON object; the default, `train_trial`, trains the config with `train.seed = seed`
+and returns the summary of its final held-out evaluation (see `covermarl.experiment.aggregate`
+for what the aggregation reads).
+
+Engines (existing ones, no scheduler of our own):
+- `local` (default): `concurrent.futures.ProcessPoolExecutor` with the spawn context (no
+  forked torch state), `os.cpu_count() // threads_per_trial` workers, each trial limited to
+  `threads_per_trial` torch threads so the pool does not oversubscribe the cores.
+- `ray`: one Ray task per trial with its CPU/GPU request (`ray.remote(num_cpus, num_gpus)`),
+  submitted to the cluster at `--address` / `RAY_ADDRESS`, or to a local instance. Ray is an
+  optional extra (`pip install covermarl[ray]`) imported only here.
+
+Resumable: a trial whose `result.json` exists (written atomically, last) is skipped; a trial
+interrupted mid-training resumes from its run folder's last checkpoint (`train_trial` passes
+`resume=True` when there is one). A trial that raises writes `error.txt` (error + traceback) in
+its run folder and the sweep records it; the other trials go on. The sweep folder collects
+`trials.json` (every trial's record and held-out summary), `aggregate.md` and `aggregate.csv`
+(mean and 95% CI across seeds per config).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import contextlib
+import json
+import multiprocessing
+import os
+import re
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from covermarl.experiment.aggregate import AggregateRow, aggregate_records, rows_to_json
+from covermarl.experiment.aggregate import to_csv as aggregate_csv
+from covermarl.experiment.aggregate import to_markdown as aggregate_markdown
+
+TrialFn = Callable[[str, int, str, tuple[str, ...]], Mapping[str, Any]]
+"""(config_path, seed, run_dir, overrides) -> JSON-serialisable result object."""
+
+ENGINES = ("local", "ray")
+RESULT_FILE = "result.json"
+ERROR_FILE = "error.txt"
+_SEED_TOKEN = re.compile(r"(\d+)(?:-(\d+))?")
+RAY_MISSING = "the ray engine needs Ray, which is an optional extra: pip install 'covermarl[ray]'"
+
+
+class SweepError(RuntimeError):
+    """A sweep cannot start: bad seeds, duplicate config names, missing engine."""
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One (config, seed) pair and where it runs."""
+
+    config_path: str
+    """Path of the experiment config (YAML)."""
+    config: str
+    """Config name: the file stem, also the sweep sub-folder."""
+    seed: int
+    """Base seed of the trial (`train.seed`)."""
+    run_dir: str
+    """The trial's run folder `<out>/<config>/seed_<seed>`."""
+    overrides: tuple[str, ...] = ()
+    """`key=value` overrides applied to the config (before the seed)."""
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What a sweep did: one record per trial and the aggregate over seeds."""
+
+    out_dir: Path
+    """The sweep folder holding trials.json, aggregate.md and aggregate.csv."""
+    records: tuple[dict[str, Any], ...]
+    """Per trial: config, config_path, seed, run_dir, status (done | cached | failed), result,
+    error, traceback, wall_s — in (config, seed) order."""
+    rows: tuple[AggregateRow, ...] = field(default=())
+    """Per config: mean and 95% CI across seeds of every metric."""
+
+    def count(self, status: str) -> int:
+        """Trials with this status: `done` (run now), `cached` (skipped) or `failed`."""
+        return sum(1 for r in self.records if r["status"] == status)
+
+    @property
+    def ok(self) -> bool:
+        """True when no trial failed."""
+        return self.count("failed") == 0
+
+    def record(self, config: str, seed: int) -> dict[str, Any]:
+        """The record of one trial; KeyError if the sweep had no such trial."""
+        for rec in self.records:
+            if rec["config"] == config and rec["seed"] == seed:
+                return rec
+        raise KeyError(f"no trial {config!r} seed {seed} in this sweep")
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def parse_seeds(spec: str | Sequence[str] | Sequence[int]) -> list[int]:
+    """Seeds from "0-4" (inclusive range), "0,2,5", "0-2,7" or a list of such tokens / ints.
+
+    Duplicates are dropped (first occurrence kept). Bad tokens (negative seeds among them) and
+    reversed ranges raise `SweepError`.
+    """
+    tokens: list[str] = []
+    items = [spec] if isinstance(spec, str | int) else list(spec)
+    for item in items:
+        tokens += [t.strip() for t in str(item).split(",") if t.strip()]
+    if not tokens:
+        raise SweepError(f"no seeds in {spec!r}")
+    seeds: list[int] = []
+    for tok in tokens:
+        m = _SEED_TOKEN.fullmatch(tok)
+        if m is None:
+            raise SweepError(
+                f"bad seed token {tok!r} in {spec!r}: use non-negative ints, e.g. 0-4 or 0,2,5"
+            )
+        lo = int(m.group(1))
+        hi = lo if m.group(2) is None else int(m.group(2))
+        if hi < lo:
+            raise SweepError(f"seed range {tok!r} is reversed")
+        seeds += range(lo, hi + 1)
+    return list(dict.fromkeys(seeds))
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write `text` to `path` via a temp file in the same folder and `os.replace`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, p)
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> None:
+    """JSON-dump `obj` (NaN not allowed: write null) atomically."""
+    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
+
+
+def default_workers(threads_per_trial: int = 1) -> int:
+    """Pool size that fills the machine: cpu_count // threads_per_trial, at least 1."""
+    if threads_per_trial < 1:
+        raise SweepError(f"threads_per_trial must be >= 1, got {threads_per_trial}")
+    return max(1, (os.cpu_count() or 1) // threads_per_trial)
+
+
+def make_trials(
+    configs: Sequence[str | Path],
+    seeds: Sequence[int],
+    out_dir: str | Path,
+    overrides: Sequence[str] = (),
+) -> list[Trial]:
+    """All (config, seed) trials in config-major order; config stems must be distinct."""
+    if not configs:
+        raise SweepError("no configs given")
+    if not seeds:
+        raise SweepError("no seeds given")
+    stems: dict[str, str] = {}
+    for cfg in configs:
+        p = Path(cfg)
+        if p.stem in stems and stems[p.stem] != str(p):
+            raise SweepError(
+                f"configs {stems[p.stem]} and {p} share the name {p.stem!r}; "
+                "their run folders would collide"
+            )
+        stems[p.stem] = str(p)
+    out = Path(out_dir)
+    return [
+        Trial(
+            config_path=path,
+            config=stem,
+            seed=int(seed),
+            run_dir=str(out / stem / f"seed_{int(seed)}"),
+            overrides=tuple(overrides),
+        )
+        for stem, path in stems.items()
+        for seed in seeds
+    ]
+
+
+def _record(trial: Trial, status: str, **extra: Any) -> dict[str, Any]:
+    rec: dict[str, Any] = {
+        "config": trial.config,
+        "config_path": trial.config_path,
+        "seed": trial.seed,
+        "run_dir": trial.run_dir,
+        "status": status,
+        "result": None,
+        "error": None,
+        "traceback": None,
+        "wall_s": None,
+    }
+    rec.update(extra)
+    return rec
+
+
+def _cached_record(trial: Trial) -> dict[str, Any] | None:
+    """The record of an already finished trial (its result.json), else None."""
+    path = Path(trial.run_dir) / RESULT_FILE
+    if not path.is_file():
+        return None
+    try:
+        result = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None  # unreadable: run it again (the atomic write makes this unlikely)
+    return _record(trial, "cached", result=result)
+
+
+def _limit_threads(threads: int) -> None:
+    """Keep one trial to `threads` intra-op threads (torch and the BLAS it links)."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def execute_trial(trial_fn: TrialFn, trial: Trial, threads: int | None = None) -> dict[str, Any]:
+    """Run one trial and return its record; never raises for an error of the trial itself.
+
+    On success `result.json` is written atomically (and an old `error.txt` removed); on failure
+    `error.txt` holds the error and traceback.
+    """
+    if threads is not None:
+        _limit_threads(threads)
+    run_dir = Path(trial.run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    try:
+        result = dict(trial_fn(trial.config_path, trial.seed, trial.run_dir, trial.overrides))
+        write_json_atomic(run_dir / RESULT_FILE, result)
+    except Exception as err:
+        tb = traceback.format_exc()
+        message = f"{type(err).__name__}: {err}"
+        write_text_atomic(run_dir / ERROR_FILE, f"{message}\n\n{tb}")
+        return _record(
+            trial, "failed", error=message, traceback=tb, wall_s=time.perf_counter() - t0
+        )
+    (run_dir / ERROR_FILE).unlink(missing_ok=True)
+    return _record(trial, "done", result=result, wall_s=time.perf_counter() - t0)
+
+
+def _crashed_record(trial: Trial, err: BaseException) -> dict[str, Any]:
+    """A trial whose worker died (killed, out of memory) or whose task the engine lost."""
+    tb = "".join(traceback.format_exception(err))
+    message = f"{type(err).__name__}: {err}"
+    with contextlib.suppress(OSError):  # the record still carries the error
+        write_text_atomic(Path(trial.run_dir) / ERROR_FILE, f"{message}\n\n{tb}")
+    return _record(trial, "failed", error=message, traceback=tb)
+
+
+class _Progress:
+    """tqdm bar over trials with done / running / failed / cached counts."""
+
+    def __init__(self, total: int, slots: int, enabled: bool) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=total, desc="sweep", unit="trial", disable=not enabled)
+        self.slots = slots
+        self.counts = {"done": 0, "failed": 0, "cached": 0}
+        self.total = total
+
+    def add(self, rec: dict[str, Any]) -> None:
+        self.counts[rec["status"]] += 1
+        self.bar.update(1)
+        if rec["status"] == "failed":
+            self.bar.write(f"trial {rec['config']} seed {rec['seed']} failed: {rec['error']}")
+        self.refresh()
+
+    def refresh(self) -> None:
+        left = self.total - sum(self.counts.values())
+        self.bar.set_postfix(
+            done=self.counts["done"],
+            running=min(self.slots, left),
+            failed=self.counts["failed"],
+            cached=self.counts["cached"],
+        )
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+# --------------------------------------------------------------------------- engines
+
+
+def _run_local(
+    trials: Sequence[Trial],
+    trial_fn: TrialFn,
+    workers: int,
+    threads: int,
+    progress: _Progress,
+) -> list[dict[str, Any]]:
+    ctx = multiprocessing.get_context("spawn")
+    records = []
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(execute_trial, trial_fn, t, threads): t for t in trials}
+        for fut in cf.as_completed(futures):
+            try:
+                rec = fut.result()
+            except Exception as err:  # a dead worker: BrokenProcessPool and the like
+                rec = _crashed_record(futures[fut], err)
+            records.append(rec)
+            progress.add(rec)
+    return records
+
+
+def import_ray() -> Any:
+    """`import ray`, or `SweepError` saying how to install the extra."""
+    try:
+        import ray
+    except ImportError as err:
+        raise SweepError(RAY_MISSING) from err
+    return ray
+
+
+def _run_ray(
+    trials: Sequence[Trial],
+    trial_fn: TrialFn,
+    address: str | None,
+    workers: int | None,
+    threads: int,
+    gpus_per_trial: float,
+    progress: _Progress,
+) -> list[dict[str, Any]]:
+    ray = import_ray()
+    started_here = False
+    if not ray.is_initialized():
+        address = address or os.environ.get("RAY_ADDRESS") or None
+        if address:
+            ray.init(address=address)
+        else:
+            # a private local instance sized like the local pool
+            ray.init(num_cpus=(workers or default_workers(threads)) * threads)
+        started_here = True
+    try:
+        cluster_cpus = float(ray.cluster_resources().get("CPU", 1.0))
+        progress.slots = max(1, int(cluster_cpus // threads))
+        progress.refresh()
+        remote = ray.remote(num_cpus=threads, num_gpus=gpus_per_trial, max_retries=0)(execute_trial)
+        refs = {remote.remote(trial_fn, t, threads): t for t in trials}
+        pending = list(refs)
+        records = []
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                try:
+                    rec = ray.get(ref)
+                except Exception as err:  # worker died or the task could not be unpickled
+                    rec = _crashed_record(refs[ref], err)
+                records.append(rec)
+                progress.add(rec)
+        return records
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------- the default trial
+
+
+def last_checkpoint(run_dir: str | Path) -> Path | None:
+    """The `last` checkpoint of a run folder if training wrote one, else None."""
+    run = Path(run_dir)
+    for cand in sorted(run.glob("last*")) + sorted(run.glob("checkpoints/last*")):
+        if cand.exists():
+            return cand
+    return None
+
+
+def train_trial(
+    config_path: str, seed: int, run_dir: str, overrides: tuple[str, ...]
+) -> dict[str, Any]:
+    """Train `config_path` with `train.seed = seed` in `run_dir`; resume from its checkpoint.
+
+    Returns run_dir, episodes, best_eval_coverage, wall_s, resumed and `summary` (the final
+    held-out evaluation's summary); the full final evaluation goes to `final_eval.json`.
+    """
+    from covermarl.experiment.config import load_experiment_config
+    from covermarl.experiment.train import train
+
+    config = load_experiment_config(config_path, [*overrides, f"train.seed={seed}"])
+    resume = last_checkpoint(run_dir) is not None
+    summary = train(config, run_dir, resume=resume, progress=False)
+    final_eval = summary.get("final_eval") or {}
+    write_json_atomic(Path(run_dir) / "final_eval.json", final_eval)
+    return {
+        "run_dir": str(summary.get("run_dir", run_dir)),
+        "episodes": summary.get("episodes"),
+        "best_eval_coverage": summary.get("best_eval_coverage"),
+        "wall_s": summary.get("wall_s"),
+        "resumed": resume,
+        "summary": final_eval.get("summary", {}),
+    }
+
+
+# --------------------------------------------------------------------------- the sweep
+
+
+def run_sweep(
+    configs: Sequence[str | Path],
+    seeds: Sequence[int] | str,
+    out_dir: str | Path,
+    engine: str = "local",
+    trial_fn: TrialFn | None = None,
+    workers: int | None = None,
+    address: str | None = None,
+    overrides: Sequence[str] = (),
+    threads_per_trial: int = 1,
+    gpus_per_trial: float = 0.0,
+    progress: bool = True,
+) -> SweepResult:
+    """Run every (config, seed) trial not finished yet and collect the results in `out_dir`.
+
+    configs: config files (distinct stems). seeds: ints or a spec like "0-4". engine: `local`
+    or `ray`. trial_fn: module-level callable (default `train_trial`). workers: local pool size
+    (default: cpu_count // threads_per_trial; for a Ray instance started here, its size).
+    address: Ray cluster address (else RAY_ADDRESS, else a local instance). overrides:
+    `key=value` config overrides for every trial. Returns the records and the aggregate, also
+    written to `trials.json`, `aggregate.md` and `aggregate.csv`.
+    """
+    if engine not in ENGINES:
+        raise SweepError(f"unknown engine {engine!r}; choose one of {ENGINES}")
+    if workers is not None and workers < 1:
+        raise SweepError(f"workers must be >= 1, got {workers}")
+    if gpus_per_trial < 0:
+        raise SweepError(f"gpus_per_trial must be >= 0, got {gpus_per_trial}")
+    seed_list = parse_seeds(seeds) if isinstance(seeds, str) else [int(s) for s in seeds]
+    if engine == "ray":
+        import_ray()  # fail before any work when the extra is missing
+    fn = train_trial if trial_fn is None else trial_fn
+    out = Path(out_dir)
+    trials = make_trials(configs, seed_list, out, overrides)
+    for t in trials:
+        if not Path(t.config_path).is_file() and trial_fn is None:
+            raise SweepError(f"config file not found: {t.config_path}")
+
+    records: dict[tuple[str, int], dict[str, Any]] = {}
+    pending = []
+    for t in trials:
+        cached = _cached_record(t)
+        if cached is None:
+            pending.append(t)
+        else:
+            records[(t.config, t.seed)] = cached
+    n_workers = min(workers or default_workers(threads_per_trial), max(1, len(pending)))
+    bar = _Progress(len(trials), n_workers, progress)
+    for rec in records.values():
+        bar.add(rec)
+    try:
+        if pending and engine == "local":
+            new = _run_local(pending, fn, n_workers, threads_per_trial, bar)
+        elif pending:
+            new = _run_ray(pending, fn, address, workers, threads_per_trial, gpus_per_trial, bar)
+        else:
+            new = []
+    finally:
+        bar.close()
+    for rec in new:
+        records[(rec["config"], rec["seed"])] = rec
+
+    ordered = tuple(records[(t.config, t.seed)] for t in trials)
+    rows = tuple(aggregate_records(ordered))
+    write_json_atomic(
+        out / "trials.json",
+        {
+            "engine": engine,
+            "configs": [str(c) for c in configs],
+            "seeds": seed_list,
+            "overrides": list(overrides),
+            "trials": list(ordered),
+            "aggregate": rows_to_json(rows),
+        },
+    )
+    write_text_atomic(out / "aggregate.md", aggregate_markdown(rows))
+    write_text_atomic(out / "aggregate.csv", aggregate_csv(rows))
+    return SweepResult(out_dir=out, records=ordered, rows=rows)
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `covermarl sweep`."""
+    parser.add_argument("--configs", nargs="+", required=True, help="experiment config files")
+    parser.add_argument(
+        "--seeds", nargs="+", default=["0"], help='seeds: "0-4", "0,2,5" (default 0)'
+    )
+    parser.add_argument("--engine", choices=ENGINES, default="local")
+    parser.add_argument("--address", default=None, help="Ray address (else RAY_ADDRESS)")
+    parser.add_argument("--workers", type=int, default=None, help="local pool size")
+    parser.add_argument("--threads-per-trial", type=int, default=1, help="torch threads / CPUs")
+    parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="Ray GPU request")
+    parser.add_argument("--out", default="runs/sweep", help="sweep folder")
+    parser.add_argument("--episodes", type=int, default=None, help="train.episodes override")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; print the aggregate table. Exit code 1 if a trial failed, 2 on bad input."""
+    overrides = list(args.overrides)
+    if args.episodes is not None:
+        overrides.append(f"train.episodes={int(args.episodes)}")
+    try:
+        result = run_sweep(
+            args.configs,
+            parse_seeds(args.seeds),
+            args.out,
+            engine=args.engine,
+            workers=args.workers,
+            address=args.address,
+            overrides=overrides,
+            threads_per_trial=args.threads_per_trial,
+            gpus_per_trial=args.gpus_per_trial,
+            progress=not args.no_progress,
+        )
+    except SweepError as err:
+        print(f"covermarl sweep: {err}", file=sys.stderr)
+        return 2
+    print(aggregate_markdown(result.rows), end="")
+    print(
+        f"{len(result.records)} trials: {result.count('done')} run, "
+        f"{result.count('cached')} already finished, {result.count('failed')} failed; "
+        f"results in {result.out_dir}"
+    )
+    return 0 if result.ok else 1
