@@ -1,0 +1,353 @@
+"""Grid helpers shared by the planners: BFS distances, target assignment, safe moves.
+
+Cells are addressed by flat index `row * W + col` (N = H * W). Distances are shortest 4-neighbour
+path lengths over passable cells; `UNREACHABLE` marks cells with no path (and impassable ones).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
+
+from covermarl.env.config import EnvConfig
+from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, World
+
+UNREACHABLE = 1 << 20
+"""Distance of cells that cannot be reached (large, so sums stay exact in int32/int64)."""
+
+MOVES = tuple(range(4))
+_RANDOM_AFTER = 3  # blocked steps before an agent takes a random free step
+"""The four move actions (Up, Down, Left, Right); NoOp is `NOOP`."""
+
+
+def neighbour_table(height: int, width: int) -> np.ndarray:
+    """(N,4) int64: flat index of the cell each move action leads to, -1 off the grid."""
+    r, c = np.divmod(np.arange(height * width), width)
+    out = np.full((height * width, 4), -1, dtype=np.int64)
+    for a in MOVES:
+        nr, nc = r + ACTION_DELTAS[a, 0], c + ACTION_DELTAS[a, 1]
+        inside = (nr >= 0) & (nr < height) & (nc >= 0) & (nc < width)
+        out[inside, a] = nr[inside] * width + nc[inside]
+    return out
+
+
+def grid_graph(passable: np.ndarray) -> sparse.csr_matrix:
+    """(H,W) bool passable cells -> (N,N) undirected unit-weight 4-neighbour graph."""
+    h, w = passable.shape
+    idx = np.arange(h * w).reshape(h, w)
+    right = passable[:, :-1] & passable[:, 1:]
+    down = passable[:-1, :] & passable[1:, :]
+    src = np.concatenate([idx[:, :-1][right], idx[:-1, :][down]])
+    dst = np.concatenate([idx[:, 1:][right], idx[1:, :][down]])
+    data = np.ones(src.size, dtype=np.float64)
+    return sparse.csr_matrix((data, (src, dst)), shape=(h * w, h * w))
+
+
+def distances_from(passable: np.ndarray, sources: Sequence[int] | np.ndarray) -> np.ndarray:
+    """(S,N) int32 BFS distances from each flat source over `passable` (H,W) bool.
+
+    A source is its own distance 0 even when it is not passable itself (a blocked target can
+    still be measured from); unreachable cells hold `UNREACHABLE`.
+    """
+    src = np.asarray(sources, dtype=np.int64).reshape(-1)
+    open_ = passable.copy()
+    open_.ravel()[src] = True
+    d = csgraph.shortest_path(
+        grid_graph(open_), method="D", directed=False, unweighted=True, indices=src
+    )
+    d = np.atleast_2d(d)
+    d[:, ~open_.ravel()] = np.inf
+    d[np.arange(src.size), src] = 0
+    return np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+
+
+def all_pairs_distances(passable: np.ndarray) -> np.ndarray:
+    """(N,N) int32 BFS distances between all cells of `passable` (H,W) bool; rows and
+    columns of impassable cells are `UNREACHABLE` (their diagonal too)."""
+    n = passable.size
+    d = csgraph.shortest_path(grid_graph(passable), method="D", directed=False, unweighted=True)
+    out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+    blocked = ~passable.ravel()
+    out[blocked, :] = UNREACHABLE
+    out[:, blocked] = UNREACHABLE
+    assert out.shape == (n, n)
+    return out
+
+
+def bfs_path(allowed: np.ndarray, start: int, goal: int, width: int) -> list[int]:
+    """Shortest 4-neighbour path of flat cells from `start` to `goal` (both included) through
+    `allowed` (N,) bool cells; raises ValueError when there is none."""
+    if start == goal:
+        return [start]
+    n = allowed.size
+    prev = np.full(n, -1, dtype=np.int64)
+    prev[start] = start
+    queue = deque([start])
+    while queue:
+        cur = queue.popleft()
+        r, c = divmod(cur, width)
+        for nb in (cur - width if r > 0 else -1, cur + width if cur + width < n else -1,
+                   cur - 1 if c > 0 else -1, cur + 1 if c < width - 1 else -1):  # fmt: skip
+            if nb >= 0 and allowed[nb] and prev[nb] < 0:
+                prev[nb] = cur
+                if nb == goal:
+                    path = [goal]
+                    while path[-1] != start:
+                        path.append(int(prev[path[-1]]))
+                    return path[::-1]
+                queue.append(nb)
+    raise ValueError(f"no path from cell {start} to cell {goal}")
+
+
+class DistanceCache:
+    """All-pairs distances of one env's passable map, recomputed only when the map changes."""
+
+    def __init__(self) -> None:
+        self._key: bytes | None = None
+        self._dist: np.ndarray | None = None
+
+    def get(self, passable: np.ndarray) -> np.ndarray:
+        """(N,N) int32 all-pairs distances over `passable` (H,W) bool."""
+        key = np.packbits(passable).tobytes() + bytes(passable.shape)
+        if self._dist is None or key != self._key:
+            self._dist = all_pairs_distances(passable)
+            self._key = key
+        return self._dist
+
+
+def assign_targets(cost: np.ndarray, share_when_short: bool = False) -> np.ndarray:
+    """Greedy assignment of agents to targets: repeatedly take the cheapest (agent, target)
+    pair among unassigned agents and unclaimed targets, so no two agents chase the same target
+    while another is left.
+
+    cost (k,T) float, `inf` = unreachable. Returns (k,) int64 target column, -1 for none. With
+    `share_when_short`, agents left over once the targets run out take their cheapest target.
+    """
+    k = cost.shape[0]
+    out = np.full(k, -1, dtype=np.int64)
+    if cost.size == 0:
+        return out
+    c = cost.astype(np.float64, copy=True)
+    for _ in range(k):
+        flat = int(np.argmin(c))  # ties: lowest agent, then lowest target
+        i, t = divmod(flat, c.shape[1])
+        if not np.isfinite(c[i, t]):
+            break
+        out[i] = t
+        c[i, :] = np.inf
+        c[:, t] = np.inf
+    if share_when_short:
+        for i in np.flatnonzero(out < 0):
+            t = int(np.argmin(cost[i]))
+            if np.isfinite(cost[i, t]):
+                out[i] = t
+    return out
+
+
+def plan_moves(
+    dist: np.ndarray,
+    neighbours: np.ndarray,
+    passable: np.ndarray,
+    pos: np.ndarray,
+    targets: np.ndarray,
+    mask: np.ndarray,
+    dyn: np.ndarray,
+    visits: np.ndarray,
+    stuck: np.ndarray,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """One env's actions (k,) int64 taking each agent one step towards its target.
+
+    dist (N,N) int32 distances on the planner's map; neighbours (N,4) from `neighbour_table`;
+    passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 = none,
+    NoOp); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
+    visits (N,) int (prefers uncovered cells between equal steps); stuck (k,) int64 consecutive
+    blocked steps per agent, updated in place; rng for the last-resort random step.
+
+    The core's conflict rules are predicted so agents never collide with each other: agents
+    are decided in index order (a lower index wins a contested cell), a move never enters a
+    cell another agent holds unless that agent is lower-index and surely leaves it (its target
+    is out of every dynamic obstacle's one-step reach, and it is not a swap), and never enters
+    a cell a dynamic obstacle holds now. A blocked shortest step is replaced by a BFS detour on
+    the map with those cells blocked when it costs at most 2 extra steps (any detour after 2
+    blocked steps, a random free step after 3); otherwise the agent waits.
+    """
+    k = len(pos)
+    shape = passable.shape
+    passable = passable.ravel()
+    actions = np.full(k, NOOP, dtype=np.int64)
+    # cells a dynamic obstacle can occupy after its move (it moves first, one step or none)
+    reach = dyn.copy()
+    dyn_cells = np.flatnonzero(dyn)
+    if dyn_cells.size:
+        nb = neighbours[dyn_cells].ravel()
+        reach[nb[nb >= 0]] = True
+    holder = {int(p): i for i, p in enumerate(pos)}
+    claimed: set[int] = set()
+    leaving: dict[int, int] = {}  # cell -> where its (lower-index) agent surely goes
+
+    def free_for(i: int, cur: int, n: int) -> bool:
+        if n < 0 or dyn[n] or n in claimed or not passable[n]:
+            return False
+        j = holder.get(n)
+        if j is None or j == i:
+            return True
+        return j < i and n in leaving and leaving[n] != cur
+
+    width = shape[1]
+    dyn_rc = np.stack(np.divmod(dyn_cells, width), axis=-1)  # (m',2)
+    for i in range(k):
+        cur, t = int(pos[i]), int(targets[i])
+        if not mask[i, :4].any() or t == cur:
+            stuck[i] = 0
+            continue
+        options = [
+            a for a in MOVES
+            if mask[i, a] and free_for(i, cur, int(neighbours[cur, a]))
+        ]  # fmt: skip
+        choice = -1
+        if t < 0:
+            # nothing to chase: give room to nearby dynamic obstacles (one trapped in a dead
+            # end beside an agent could otherwise never leave the cell it keeps uncovered)
+            stuck[i] = 0
+            if dyn_rc.size and options:
+                choice = _give_room(cur, options, neighbours, dyn_rc, width)
+            if choice >= 0:
+                n = int(neighbours[cur, choice])
+                actions[i] = choice
+                claimed.add(n)
+                if not reach[n]:
+                    leaving[cur] = n
+            continue
+        d_cur = int(dist[cur, t])
+        best = [a for a in options if dist[neighbours[cur, a], t] == d_cur - 1]
+        if best:
+            choice = min(best, key=lambda a: (reach[neighbours[cur, a]],
+                                              visits[neighbours[cur, a]] > 0, a))  # fmt: skip
+        elif options and not dyn[t] and stuck[i] < _RANDOM_AFTER:
+            blocked = ~passable | dyn
+            for j, p in enumerate(pos):
+                if j != i and not (int(p) in leaving and leaving[int(p)] != cur):
+                    blocked[int(p)] = True
+            for c in claimed:
+                blocked[c] = True
+            db = distances_from(~blocked.reshape(shape), [t])[0]
+            d_opt = [int(db[neighbours[cur, a]]) for a in options]
+            a_best = int(np.argmin(d_opt))
+            if d_opt[a_best] < UNREACHABLE and (d_opt[a_best] + 1 <= d_cur + 2 or stuck[i] >= 2):
+                choice = options[a_best]
+        elif options and stuck[i] >= _RANDOM_AFTER:
+            # blocked for long (e.g. a crowd around an obstacle in a dead end): a random
+            # free step breaks the deadlock
+            choice = options[int(rng.integers(len(options)))]
+        if choice < 0:
+            stuck[i] += 1
+            continue
+        stuck[i] = 0
+        n = int(neighbours[cur, choice])
+        actions[i] = choice
+        claimed.add(n)
+        if not reach[n]:
+            leaving[cur] = n
+    return actions
+
+
+def _give_room(
+    cur: int, options: list[int], neighbours: np.ndarray, dyn_rc: np.ndarray, width: int
+) -> int:
+    """The option (move action) that raises the Manhattan distance to the nearest dynamic
+    obstacle when that is <= 2 now; -1 (stay) otherwise."""
+
+    def gap(cell: int) -> int:
+        r, c = divmod(cell, width)
+        return int(np.abs(dyn_rc - np.array([r, c])).sum(-1).min())
+
+    now = gap(cur)
+    if now > 2:
+        return -1
+    gaps = [gap(int(neighbours[cur, a])) for a in options]
+    best = int(np.argmax(gaps))
+    return options[best] if gaps[best] > now else -1
+
+
+def dilate_unknown(known: np.ndarray) -> np.ndarray:
+    """(H,W) bool: known cells with at least one unknown 4-neighbour (inside the grid)."""
+    unknown = ~known
+    near = np.zeros_like(known)
+    near[1:, :] |= unknown[:-1, :]
+    near[:-1, :] |= unknown[1:, :]
+    near[:, 1:] |= unknown[:, :-1]
+    near[:, :-1] |= unknown[:, 1:]
+    return known & near
+
+
+class BatchPlanner:
+    """Base of the planners: keeps per-env state for a batch of E envs and plans env by env.
+
+    Subclasses implement `_reset_env(e, obs, world)` (a new episode in env e) and
+    `_act_env(e, obs, world) -> (k,) int64`. `act` resets an env's state where `obs.first` is
+    True (and every env when the batch size changes), then guards the mask: an action the mask
+    forbids is replaced by NoOp, so no planner ever asks for a masked action.
+    """
+
+    name = "planner"
+
+    def __init__(self, env_config: EnvConfig, seed: int = 0) -> None:
+        if not isinstance(env_config, EnvConfig):
+            raise TypeError(f"env_config must be an EnvConfig, got {type(env_config).__name__}")
+        self.config = env_config
+        self.seed = int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        self.num_envs = 0
+        self.neighbours = neighbour_table(env_config.height, env_config.width)
+
+    def _resize(self, num_envs: int) -> None:
+        """Allocate per-env state for `num_envs` envs (all of it reset)."""
+        self.num_envs = num_envs
+
+    def _reset_env(self, e: int, obs: Observation, world: World) -> None:
+        """Forget env e's state: a new episode (possibly a new map) starts there."""
+
+    def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
+        """(k,) int64 actions of env e."""
+        raise NotImplementedError
+
+    def act(self, obs: Observation, world: World) -> np.ndarray:
+        """Actions (E,k) int64 inside `obs.mask` for the batch."""
+        e_count, k = obs.mask.shape[:2]
+        if world.static.shape[0] != e_count:
+            raise ValueError(
+                f"observation has {e_count} envs but the world has {world.static.shape[0]}"
+            )
+        fresh = e_count != self.num_envs
+        if fresh:
+            self._resize(e_count)
+        actions = np.full((e_count, k), NOOP, dtype=np.int64)
+        for e in range(e_count):
+            if fresh or obs.first[e]:
+                self._reset_env(e, obs, world)
+            actions[e] = self._act_env(e, obs, world)
+        return guard_mask(actions, obs.mask)
+
+
+def guard_mask(actions: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(E,k) actions with every action `mask` (E,k,5) forbids replaced by NoOp."""
+    ok = np.take_along_axis(mask, actions[..., None], axis=-1)[..., 0]
+    return np.where(ok, actions, NOOP).astype(np.int64)
+
+
+def agent_cells(world: World, e: int) -> np.ndarray:
+    """(k,) int64 flat cells of env e's agents."""
+    return world.agent_pos[e, :, 0] * world.static.shape[2] + world.agent_pos[e, :, 1]
+
+
+def dynamic_cells(world: World, e: int) -> np.ndarray:
+    """(N,) bool cells of env e holding a dynamic obstacle."""
+    h, w = world.static.shape[1:]
+    out = np.zeros(h * w, dtype=bool)
+    out[world.dyn_pos[e, :, 0] * w + world.dyn_pos[e, :, 1]] = True
+    return out

@@ -1,0 +1,99 @@
+"""Greedy nearest-uncovered-cell planner (centralized).
+
+Knowledge: the full map. Each step it reads the true static obstacles (`world.static`), the
+shared visitation map (`world.visits`), every agent's position and battery state, and the
+current cells of the dynamic obstacles (`world.dyn_pos`); not their future moves.
+
+Each step: the uncovered free cells (V_tot = 0) are the targets; agents are matched to targets
+by repeatedly taking the shortest (agent, target) BFS distance among unmatched agents and
+unclaimed targets (no two agents chase one cell while another is left); then each agent takes
+one step along a shortest path, around cells held by dynamic obstacles and other agents (see
+`covermarl.planners._grid.plan_moves`, which also predicts the core's conflict rules so the
+agents never collide with each other). Agents whose battery is empty stay as obstacles and are
+routed around. With every cell covered the agents NoOp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from covermarl.env.config import EnvConfig
+from covermarl.env.types import Observation, World
+from covermarl.planners._grid import (
+    UNREACHABLE,
+    BatchPlanner,
+    DistanceCache,
+    agent_cells,
+    assign_targets,
+    dynamic_cells,
+    plan_moves,
+)
+
+
+class GreedyPlanner(BatchPlanner):
+    """Centralized greedy coverage: nearest uncovered cell per agent, de-conflicted targets,
+    one BFS step per agent per step (see the module docstring)."""
+
+    name = "greedy"
+
+    def __init__(self, env_config: EnvConfig, seed: int = 0) -> None:
+        super().__init__(env_config, seed)
+        self._caches: list[DistanceCache] = []
+        self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
+
+    def _resize(self, num_envs: int) -> None:
+        super()._resize(num_envs)
+        self._caches = [DistanceCache() for _ in range(num_envs)]
+        self._stuck = np.zeros((num_envs, self.config.n_agents), dtype=np.int64)
+
+    def _reset_env(self, e: int, obs: Observation, world: World) -> None:
+        self._stuck[e] = 0  # the distance cache notices a new map by itself
+
+    # --- what the planner knows (frontier overrides these) ------------------------------
+    def _passable(self, e: int, world: World) -> np.ndarray:
+        """(H,W) bool cells the planner may route through: free cells without an agent whose
+        battery is empty (such an agent stays where it is for good)."""
+        passable = ~world.static[e]
+        dead = ~world.alive[e]
+        passable[world.agent_pos[e, dead, 0], world.agent_pos[e, dead, 1]] = False
+        return passable
+
+    def _targets(self, e: int, world: World, passable: np.ndarray) -> np.ndarray:
+        """(N,) bool candidate target cells: free and uncovered."""
+        return passable.ravel() & (world.visits[e].ravel() == 0)
+
+    def _dynamic(self, e: int, world: World) -> np.ndarray:
+        """(N,) bool cells of the dynamic obstacles the planner knows about."""
+        return dynamic_cells(world, e)
+
+    def _costs(self, dist: np.ndarray, pos: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """(k,T) float cost of sending each agent at `pos` (k,) to each target `cand` (T,)."""
+        d = dist[pos][:, cand].astype(np.float64)
+        d[d >= UNREACHABLE] = np.inf
+        return d
+
+    def _assign(self, dist: np.ndarray, pos: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """(k,) int64 index into `cand` per agent (-1 none)."""
+        return assign_targets(self._costs(dist, pos, cand))
+
+    # --- one env -------------------------------------------------------------------------
+    def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
+        passable = self._passable(e, world)
+        dist = self._caches[e].get(passable)
+        pos = agent_cells(world, e)
+        dyn = self._dynamic(e, world)
+        targets_mask = self._targets(e, world, passable)
+        # a cell under a dynamic obstacle cannot be entered now; it is a target again once
+        # the obstacle moves off (agents with nothing to chase give obstacles room meanwhile)
+        cand = np.flatnonzero(targets_mask & ~dyn)
+        k = len(pos)
+        targets = np.full(k, -1, dtype=np.int64)
+        active = np.flatnonzero(world.alive[e] & obs.mask[e, :, :4].any(-1))
+        if cand.size and active.size:
+            pick = self._assign(dist, pos[active], cand)
+            targets[active] = np.where(pick >= 0, cand[pick], -1)
+        visits = world.visits[e].ravel()
+        return plan_moves(
+            dist, self.neighbours, passable, pos, targets, obs.mask[e], dyn, visits,
+            self._stuck[e], self.rng,
+        )  # fmt: skip
