@@ -14,7 +14,8 @@ Definitions (all documented in docs/evaluation.md):
 - collisions / near_obstacle = counts of -10 / -1 collision-term events over agents and steps;
   energy = battery drained, summed over agents; battery_depletions = agents whose battery ran
   out; return = mean over agents of the episode sum of the extrinsic reward, and
-  `return_<term>` the same for each reward term. Intrinsic rewards never enter evaluation.
+  `return_<term>` the same for each reward term (energy and returns rounded to 1e-6, as
+  they sum float32 step values). Intrinsic rewards never enter evaluation.
 """
 
 from __future__ import annotations
@@ -107,6 +108,11 @@ class Trajectory:
         return int(self.moved.shape[0])
 
 
+def _round(x: float | np.floating) -> float:
+    """Sums of float32 step values, rounded to 1e-6 so 0.11 · 90 reads 9.9, not 9.90000004."""
+    return round(float(x), 6)
+
+
 def coverage_pct_curve(traj: Trajectory, horizon: int | None = None) -> np.ndarray:
     """(horizon+1,) float64 coverage % after each step 0..horizon (default max_steps);
     steps after the episode ended hold the final coverage (the env is frozen then)."""
@@ -162,8 +168,8 @@ def overlap_ratio(traj: Trajectory) -> float:
 def returns(traj: Trajectory) -> dict[str, float]:
     """Mean over agents of the episode sum: `return` (total) and `return_<term>`."""
     per_term = traj.reward_terms.sum(0).mean(0)  # (4,) mean over agents of the sum over steps
-    out = {"return": float(traj.reward_terms.sum(-1).sum(0).mean())}
-    out.update({f"return_{n}": float(v) for n, v in zip(REWARD_TERMS, per_term, strict=True)})
+    out = {"return": _round(traj.reward_terms.sum(-1).sum(0).mean())}
+    out.update({f"return_{n}": _round(v) for n, v in zip(REWARD_TERMS, per_term, strict=True)})
     return out
 
 
@@ -188,7 +194,7 @@ def episode_metrics(traj: Trajectory) -> dict[str, Any]:
     out["overlap_ratio"] = overlap_ratio(traj)
     out["collisions"] = int(traj.collided.sum())
     out["near_obstacle"] = int(traj.near_obstacle.sum())
-    out["energy"] = float(traj.energy.sum())
+    out["energy"] = _round(traj.energy.sum())
     out["battery_depletions"] = int(traj.depleted.sum())
     out.update(returns(traj))
     return out

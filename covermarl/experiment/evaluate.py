@@ -1,0 +1,471 @@
+"""Held-out evaluation of a policy, and the `covermarl evaluate` command.
+
+`evaluate_policy` runs `episodes` episodes seeded from `eval_seeds(seed, episodes)` (odd env
+seeds; training seeds are even, so the two streams are disjoint for any pair of base seeds)
+on a `CoverageCore(env_config, num_envs, autoreset=False)`: every env of a batch plays one
+episode to its end, then the next batch starts. The report's JSON schema and the metric
+definitions are in docs/evaluation.md; `validate_report` checks a report's structure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from covermarl.config_io import ConfigError, load_yaml, to_dict
+from covermarl.env.config import EnvConfig, load_env_preset
+from covermarl.env.core import CoverageCore
+from covermarl.experiment import metrics as M
+from covermarl.experiment.seeds import eval_seeds
+from covermarl.policy import Policy
+
+SCHEMA_VERSION = 1
+"""Version of the report layout documented in docs/evaluation.md."""
+
+DEFAULT_MAX_ENVS = 64
+"""Largest default batch: `num_envs` defaults to min(episodes, 64)."""
+
+# per-episode keys and the JSON types they must have (None allowed for makespans)
+EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
+    "seed": (int,),
+    "length": (int,),
+    "terminated": (bool,),
+    "free_cells": (int,),
+    "n_agents": (int,),
+    "coverage_pct": (int, float),
+    "coverage_pct_half": (int, float),
+    **{f"steps_to_{x}": (int, type(None)) for x in M.THRESHOLDS},
+    **{f"reached_{x}": (bool,) for x in M.THRESHOLDS},
+    "lower_bound_steps": (int,),
+    "moves": (int,),
+    "revisits": (int,),
+    "overlap_ratio": (int, float),
+    "collisions": (int,),
+    "near_obstacle": (int,),
+    "energy": (int, float),
+    "battery_depletions": (int,),
+    "return": (int, float),
+    **{name: (int, float) for name in M.TERM_METRICS},
+}
+"""Keys of every object of `episodes` and their allowed JSON types."""
+
+
+class ReportSchemaError(ValueError):
+    """An evaluation report does not have the documented structure."""
+
+
+# ----------------------------------------------------------------------------- running
+def _run_batch(
+    policy: Policy, core: CoverageCore, seeds: Sequence[int], record_visits: bool, bar: Any
+) -> list[M.Trajectory]:
+    """Play one episode in each env of `core` seeded with `seeds` (n <= E; the remaining envs
+    replay the last seed so the policy always sees E envs, and are dropped)."""
+    e, n = core.num_envs, len(seeds)
+    cfg, w = core.config, core.world
+    padded = [*seeds, *([seeds[-1]] * (e - n))]
+    obs = core.reset(padded)
+    covered = [w.covered.copy()]  # list of (E,) after each step
+    steps: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("moved", "collided", "near_obstacle", "energy", "depleted", "terms")
+    }
+    length = np.zeros(e, dtype=np.int64)
+    terminated = np.zeros(e, dtype=bool)
+    for t in range(cfg.max_steps):
+        if w.done.all():
+            break
+        actions = np.asarray(policy.act(obs, w))
+        res = core.step(actions)
+        covered.append(w.covered.copy())
+        steps["moved"].append(res.moved)
+        steps["collided"].append(res.collided)
+        steps["near_obstacle"].append(res.near_obstacle)
+        steps["energy"].append(res.energy)
+        steps["depleted"].append(res.depleted)
+        steps["terms"].append(res.reward_terms)
+        # without autoreset an env reports done exactly once, then stays frozen
+        length[res.done] = t + 1
+        terminated |= res.terminated
+        if bar is not None:
+            bar.update(int(res.done[:n].sum()))
+        obs = res.obs
+    cov = np.stack(covered, 1)  # (E, T+1)
+    arr = {k: np.stack(v, 1) for k, v in steps.items()}  # (E, T, k[, 4])
+    out = []
+    for i in range(n):
+        ln = int(length[i])
+        out.append(
+            M.Trajectory(
+                seed=int(seeds[i]),
+                free_cells=int(w.free_cells[i]),
+                n_agents=cfg.n_agents,
+                max_steps=cfg.max_steps,
+                covered=cov[i, : ln + 1].astype(np.int64),
+                moved=arr["moved"][i, :ln],
+                collided=arr["collided"][i, :ln],
+                near_obstacle=arr["near_obstacle"][i, :ln],
+                energy=arr["energy"][i, :ln].astype(np.float64),
+                depleted=arr["depleted"][i, :ln],
+                reward_terms=arr["terms"][i, :ln].astype(np.float64),
+                terminated=bool(terminated[i]),
+                visits=w.visits[i].copy() if record_visits else None,
+                static=w.static[i].copy() if record_visits else None,
+            )
+        )
+    return out
+
+
+def evaluate_policy(
+    policy: Policy,
+    env_config: EnvConfig,
+    episodes: int,
+    seed: int = 0,
+    num_envs: int | None = None,
+    progress: bool = False,
+    policy_name: str | None = None,
+    keep_episodes: bool = False,
+    record_visits: bool = False,
+) -> dict[str, Any]:
+    """Run `episodes` held-out episodes of `policy` and return the report (a JSON-ready dict).
+
+    Env seeds are `eval_seeds(seed, episodes)`, played in batches of `num_envs` (default
+    min(episodes, 64)). The policy only acts: intrinsic rewards never enter evaluation.
+    Report keys: `schema_version`, `policy`, `config` (env config as a dict), `seed`,
+    `n_episodes`, `episodes` (one metric object per episode, see `metrics.episode_metrics`),
+    `summary` (`{"mean", "ci95", "n", "censored"}` per `metrics.SUMMARY_METRICS` key, plus
+    `coverage_curve`: mean coverage % per step 0..max_steps with its band), and `visits`
+    (`{"mean": (H,W), "static_fraction": (H,W)}`, the mean final V_tot per cell and the
+    fraction of episodes where the cell was an obstacle) when `record_visits`. With
+    `keep_episodes` every episode object also holds its `coverage_curve` (T+1 values, %).
+    Same arguments and a freshly built policy with the same seed -> the same report.
+    """
+    if not isinstance(env_config, EnvConfig):
+        raise TypeError(f"env_config must be an EnvConfig, got {type(env_config).__name__}")
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    e = min(episodes, DEFAULT_MAX_ENVS) if num_envs is None else num_envs
+    if e < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    e = min(e, episodes)
+    seeds = eval_seeds(seed, episodes)
+    core = CoverageCore(env_config, e, autoreset=False)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=episodes, unit="ep", desc=f"evaluate {policy_name or ''}".strip())
+    trajs: list[M.Trajectory] = []
+    try:
+        for start in range(0, episodes, e):
+            trajs += _run_batch(policy, core, seeds[start : start + e], record_visits, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    episode_objs = [M.episode_metrics(t) for t in trajs]
+    if keep_episodes:
+        for obj, t in zip(episode_objs, trajs, strict=True):
+            obj["coverage_curve"] = M.coverage_pct_curve(t).tolist()
+    summary = M.summarise(episode_objs)
+    summary["coverage_curve"] = M.coverage_curve_summary(trajs, env_config.max_steps)
+    name = policy_name or str(getattr(policy, "name", type(policy).__name__))
+    report: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "policy": name,
+        "config": to_dict(env_config),
+        "seed": int(seed),
+        "n_episodes": episodes,
+        "episodes": episode_objs,
+        "summary": summary,
+    }
+    if record_visits:
+        visits = np.stack([t.visits for t in trajs if t.visits is not None]).astype(np.float64)
+        static = np.stack([t.static for t in trajs if t.static is not None]).astype(np.float64)
+        report["visits"] = {
+            "mean": visits.mean(0).tolist(),
+            "static_fraction": static.mean(0).tolist(),
+        }
+    return report
+
+
+# ----------------------------------------------------------------------------- schema
+def _fail(where: str, msg: str) -> None:
+    raise ReportSchemaError(f"{where}: {msg}")
+
+
+def _is_num(x: Any, nullable: bool = False) -> bool:
+    if x is None:
+        return nullable
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _check_grid(obj: Any, h: int, w: int, where: str) -> None:
+    if not (isinstance(obj, list) and len(obj) == h):
+        _fail(where, f"expected {h} rows")
+    for r, row in enumerate(obj):
+        if not (isinstance(row, list) and len(row) == w and all(_is_num(v) for v in row)):
+            _fail(f"{where}[{r}]", f"expected {w} numbers")
+
+
+def validate_report(obj: Any) -> None:
+    """Raise `ReportSchemaError` naming the first place where `obj` departs from the report
+    schema of docs/evaluation.md (one policy's report); return None when it conforms."""
+    if not isinstance(obj, dict):
+        _fail("report", f"expected an object, got {type(obj).__name__}")
+    for key, tp in (
+        ("schema_version", int),
+        ("policy", str),
+        ("config", dict),
+        ("seed", int),
+        ("n_episodes", int),
+        ("episodes", list),
+        ("summary", dict),
+    ):
+        if key not in obj:
+            _fail("report", f"missing key {key!r}")
+        if not isinstance(obj[key], tp) or isinstance(obj[key], bool):
+            _fail(key, f"expected {tp.__name__}, got {type(obj[key]).__name__}")
+    if obj["schema_version"] != SCHEMA_VERSION:
+        _fail("schema_version", f"expected {SCHEMA_VERSION}, got {obj['schema_version']}")
+    try:
+        cfg = EnvConfig.from_dict(obj["config"])
+    except ConfigError as err:
+        _fail("config", f"not a valid env config: {err}")
+    eps = obj["episodes"]
+    if len(eps) != obj["n_episodes"]:
+        _fail("episodes", f"{len(eps)} objects for n_episodes = {obj['n_episodes']}")
+    for i, ep in enumerate(eps):
+        if not isinstance(ep, dict):
+            _fail(f"episodes[{i}]", "expected an object")
+        for key, types in EPISODE_FIELDS.items():
+            if key not in ep:
+                _fail(f"episodes[{i}]", f"missing key {key!r}")
+            v = ep[key]
+            ok = isinstance(v, types) and (bool in types or not isinstance(v, bool))
+            if not ok or (isinstance(v, float) and not math.isfinite(v)):
+                _fail(f"episodes[{i}].{key}", f"bad value {v!r}")
+        for x in M.THRESHOLDS:
+            if (ep[f"steps_to_{x}"] is None) == ep[f"reached_{x}"]:
+                _fail(f"episodes[{i}].reached_{x}", "disagrees with steps_to_{x}")
+    summary = obj["summary"]
+    for key in M.SUMMARY_METRICS:
+        entry = summary.get(key)
+        where = f"summary.{key}"
+        if not isinstance(entry, dict):
+            _fail(where, "missing or not an object")
+        if not _is_num(entry.get("mean"), nullable=True):
+            _fail(where, f"mean must be a number or null, got {entry.get('mean')!r}")
+        ci = entry.get("ci95")
+        if not (isinstance(ci, list) and len(ci) == 2 and all(_is_num(v, True) for v in ci)):
+            _fail(where, f"ci95 must be [low, high] numbers or null, got {ci!r}")
+        for count in ("n", "censored"):
+            if not isinstance(entry.get(count), int) or isinstance(entry.get(count), bool):
+                _fail(where, f"{count} must be an integer")
+        if entry["n"] + entry["censored"] != len(eps):
+            _fail(where, "n + censored must equal the number of episodes")
+    curve = summary.get("coverage_curve")
+    horizon = cfg.max_steps + 1
+    if not isinstance(curve, dict):
+        _fail("summary.coverage_curve", "missing or not an object")
+    mean, ci = curve.get("mean"), curve.get("ci95")
+    if not (isinstance(mean, list) and len(mean) == horizon and all(_is_num(v) for v in mean)):
+        _fail("summary.coverage_curve.mean", f"expected {horizon} numbers")
+    if not (isinstance(ci, list) and len(ci) == 2):
+        _fail("summary.coverage_curve.ci95", "expected [low list, high list]")
+    for band in ci:
+        if not (isinstance(band, list) and len(band) == horizon):
+            _fail("summary.coverage_curve.ci95", f"each band needs {horizon} values")
+        if not all(_is_num(v, nullable=True) for v in band):
+            _fail("summary.coverage_curve.ci95", "band values must be numbers or null")
+    if "visits" in obj:
+        vis = obj["visits"]
+        if not isinstance(vis, dict):
+            _fail("visits", "expected an object")
+        _check_grid(vis.get("mean"), cfg.height, cfg.width, "visits.mean")
+        _check_grid(vis.get("static_fraction"), cfg.height, cfg.width, "visits.static_fraction")
+
+
+def reports_of(obj: Any) -> list[dict[str, Any]]:
+    """The reports held by an `evaluate --json` file's content: a single report, or
+    `{"reports": [report, ...]}` for several policies. Each is validated."""
+    items = obj["reports"] if isinstance(obj, dict) and "reports" in obj else [obj]
+    if not isinstance(items, list) or not items:
+        raise ReportSchemaError("reports: expected a non-empty list")
+    for i, rep in enumerate(items):
+        try:
+            validate_report(rep)
+        except ReportSchemaError as err:
+            raise ReportSchemaError(f"reports[{i}].{err}") from err
+    return items
+
+
+def write_json_atomic(obj: Any, path: str | Path) -> Path:
+    """Write `obj` as JSON to `path` through a temporary file and `os.replace`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=1, allow_nan=False)
+            f.write("\n")
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+# ----------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `covermarl evaluate`."""
+    parser.add_argument(
+        "--policy",
+        action="append",
+        required=True,
+        metavar="P",
+        help="planner name (random, greedy, frontier, darp) or checkpoint path; repeat to "
+        "compare several policies on the same episodes",
+    )
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
+    src.add_argument("--preset", metavar="NAME", help="a preset of configs/, e.g. paper-10x10")
+    parser.add_argument("--episodes", type=int, default=100, help="held-out episodes")
+    parser.add_argument("--seed", type=int, default=0, help="base seed of the eval stream")
+    parser.add_argument("--json", metavar="OUT", help="write the report(s) as JSON")
+    parser.add_argument("--plots", metavar="DIR", help="write heatmaps, curves and bars")
+    parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
+    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def load_env_config(config: str | None, preset: str | None) -> EnvConfig:
+    """The env config of `--config FILE` (its `env` section, or the whole mapping when it
+    has none) or `--preset NAME`."""
+    if preset is not None:
+        return load_env_preset(preset)
+    if config is None:
+        raise ConfigError("give --config FILE or --preset NAME")
+    data = load_yaml(config)
+    section = data.get("env", data)
+    if not isinstance(section, dict):
+        raise ConfigError(f"{config}: the env section must be a mapping")
+    return EnvConfig.from_dict(section)
+
+
+def _fmt_entry(entry: dict[str, Any], digits: int = 1) -> str:
+    mean, (low, high) = entry["mean"], entry["ci95"]
+    if mean is None:
+        return "-"
+    if low is None or high is None:
+        return f"{mean:.{digits}f}"
+    return f"{mean:.{digits}f} ±{(high - low) / 2:.{digits}f}"
+
+
+def format_table(reports: Sequence[dict[str, Any]]) -> str:
+    """A plain aligned table: mean ± CI half width per policy; makespans add
+    `[censored/episodes]` when some episodes did not reach the level."""
+    cols = [
+        ("coverage %", "coverage_pct", 1),
+        ("cov % @T/2", "coverage_pct_half", 1),
+        ("steps→95%", "steps_to_95", 1),
+        ("steps→100%", "steps_to_100", 1),
+        ("bound", "lower_bound_steps", 1),
+        ("overlap", "overlap_ratio", 3),
+        ("collisions", "collisions", 2),
+        ("return", "return", 1),
+    ]
+    rows = [["policy", *(c[0] for c in cols)]]
+    for rep in reports:
+        row = [rep["policy"]]
+        for _, key, digits in cols:
+            entry = rep["summary"][key]
+            cell = _fmt_entry(entry, digits)
+            if entry["censored"]:
+                cell += f" [{entry['censored']}/{rep['n_episodes']} cens.]"
+            row.append(cell)
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(wd) for c, wd in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * wd for wd in widths))
+    return "\n".join(lines)
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "policy"
+
+
+def write_plots(reports: Sequence[dict[str, Any]], out_dir: str | Path) -> list[Path]:
+    """Per policy a visitation heatmap (when the report has `visits`); one coverage-vs-step
+    plot with CI bands; bar charts of coverage %, steps to 100% and overlap."""
+    from covermarl.viz import plots
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for rep in reports:
+        if "visits" in rep:
+            written.append(
+                plots.visitation_heatmap(
+                    np.asarray(rep["visits"]["mean"]),
+                    np.asarray(rep["visits"]["static_fraction"]),
+                    out / f"heatmap_{_safe_name(rep['policy'])}.png",
+                    title=f"{rep['policy']}: mean visits over {rep['n_episodes']} episodes",
+                )
+            )
+    curves = {
+        rep["policy"]: plots.curve_arrays(rep["summary"]["coverage_curve"]) for rep in reports
+    }
+    written.append(plots.coverage_curves(curves, out / "coverage_curves.png"))
+    for metric in ("coverage_pct", "steps_to_100", "overlap_ratio"):
+        written.append(plots.policy_bars(reports, metric, out / f"bars_{metric}.png"))
+    return written
+
+
+def run(args: argparse.Namespace) -> int:
+    """`covermarl evaluate`: evaluate each `--policy` on the same held-out episodes."""
+    from covermarl.experiment.policies import PolicySpecError, resolve_policy
+
+    try:
+        env_config = load_env_config(args.config, args.preset)
+        reports = []
+        seen: dict[str, int] = {}
+        for spec in args.policy:
+            policy = resolve_policy(spec, env_config, seed=args.seed, device=args.device)
+            seen[spec] = seen.get(spec, 0) + 1
+            name = spec if seen[spec] == 1 else f"{spec}#{seen[spec]}"
+            t0 = time.perf_counter()
+            rep = evaluate_policy(
+                policy,
+                env_config,
+                args.episodes,
+                seed=args.seed,
+                num_envs=args.num_envs,
+                progress=not args.no_progress,
+                policy_name=name,
+                record_visits=args.plots is not None,
+            )
+            print(
+                f"{name}: {args.episodes} episodes in {time.perf_counter() - t0:.1f} s",
+                file=sys.stderr,
+            )
+            reports.append(rep)
+    except (ConfigError, PolicySpecError, FileNotFoundError) as err:
+        print(f"covermarl evaluate: error: {err}", file=sys.stderr)
+        return 2
+    print(format_table(reports))
+    if args.json:
+        payload = reports[0] if len(reports) == 1 else {"reports": reports}
+        print(f"wrote {write_json_atomic(payload, args.json)}")
+    if args.plots:
+        for p in write_plots(reports, args.plots):
+            print(f"wrote {p}")
+    return 0

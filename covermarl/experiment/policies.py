@@ -1,0 +1,72 @@
+"""Turn a `--policy` spec (planner name or checkpoint path) into a `Policy`.
+
+Planner names go to `covermarl.planners.make_planner`; anything else must be an existing
+checkpoint file or run folder, loaded by `covermarl.experiment.checkpoint.load_policy`. Both
+are imported lazily, so evaluating a planner never loads torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+from covermarl.env.config import EnvConfig
+from covermarl.policy import Policy
+
+
+class PolicySpecError(ValueError):
+    """A policy spec is neither a known planner nor an existing checkpoint path."""
+
+
+class IncompatiblePolicyError(PolicySpecError):
+    """A checkpoint was trained for an environment its actors cannot act in."""
+
+
+# fields a decentralized actor's input shape and output depend on
+COMPATIBILITY_FIELDS = ("n_agents", "observation", "window")
+"""EnvConfig fields a checkpoint and the evaluation env must share."""
+
+
+def planner_names() -> tuple[str, ...]:
+    """The planner names `covermarl.planners.PLANNERS` offers (empty if none yet)."""
+    planners = importlib.import_module("covermarl.planners")
+    return tuple(getattr(planners, "PLANNERS", ()))
+
+
+def check_compatible(trained: EnvConfig, target: EnvConfig, where: str = "checkpoint") -> None:
+    """Raise `IncompatiblePolicyError` if `trained` and `target` differ in a field of
+    `COMPATIBILITY_FIELDS` (map size, obstacles and horizon may differ)."""
+    diffs = [
+        f"{f}: trained {getattr(trained, f)!r}, evaluation {getattr(target, f)!r}"
+        for f in COMPATIBILITY_FIELDS
+        if getattr(trained, f) != getattr(target, f)
+    ]
+    if diffs:
+        raise IncompatiblePolicyError(
+            f"{where} does not fit the evaluation environment ({'; '.join(diffs)})"
+        )
+
+
+def resolve_policy(spec: str, env_config: EnvConfig, seed: int = 0, device: str = "cpu") -> Policy:
+    """A planner by name (seeded with `seed`) or a checkpoint path as a greedy policy.
+
+    Raises `PolicySpecError` when `spec` is neither a planner nor an existing path, and
+    `IncompatiblePolicyError` when the checkpoint's env config differs from `env_config` in
+    `COMPATIBILITY_FIELDS`.
+    """
+    names = planner_names()
+    if spec in names:
+        planners = importlib.import_module("covermarl.planners")
+        policy: Policy = planners.make_planner(spec, env_config, seed)
+        return policy
+    path = Path(spec)
+    if not path.exists():
+        raise PolicySpecError(
+            f"policy {spec!r} is neither a planner {list(names)} nor an existing checkpoint "
+            f"file or run folder"
+        )
+    # imported here: the checkpoint module loads torch
+    checkpoint = importlib.import_module("covermarl.experiment.checkpoint")
+    policy, trained = checkpoint.load_policy(path, device=device)
+    check_compatible(trained, env_config, where=f"checkpoint {spec}")
+    return policy

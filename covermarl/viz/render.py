@@ -1,0 +1,187 @@
+"""Episode animations: RGB frames of one env and GIFs, and the `covermarl render` command.
+
+A frame shows the grid with static obstacles (grey), the visit heat of free cells (blue,
+darker = more visits), dynamic obstacles (yellow squares), agents (coloured discs with their
+ids; faded once their battery is empty), and the step and coverage % in the title.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.patches import Circle, Rectangle
+
+from covermarl.config_io import ConfigError
+from covermarl.env.config import EnvConfig
+from covermarl.env.core import CoverageCore
+from covermarl.env.types import World
+from covermarl.policy import Policy
+from covermarl.viz import palette
+from covermarl.viz.plots import figure_to_array, new_figure
+
+VISIT_SATURATION = 4
+"""Visit count at which the heat colour saturates."""
+
+
+def cell_colors(static: np.ndarray, visits: np.ndarray) -> np.ndarray:
+    """(H,W,3) float RGB background: white uncovered, blue heat by visits, grey obstacles.
+
+    static (H,W) bool; visits (H,W) int (V_tot).
+    """
+    cmap = colormaps[palette.VISIT_CMAP]
+    level = np.clip(visits, 0, VISIT_SATURATION) / VISIT_SATURATION  # (H,W) in [0,1]
+    heat = cmap(0.25 + 0.6 * level)[..., :3]  # avoid the palest and darkest ends
+    img = np.where((visits > 0)[..., None], heat, np.array(palette.FREE))
+    return np.where(static[..., None], np.array(palette.STATIC), img)
+
+
+class FrameRenderer:
+    """Draws env `index` of a `World` as (h, w, 3) uint8 frames of a fixed size.
+
+    One figure is reused and only its artists move, so a frame costs one canvas draw.
+    """
+
+    def __init__(self, config: EnvConfig, dpi: int = 80) -> None:
+        self.config = config
+        h, w = config.height, config.width
+        scale = 0.32 if max(h, w) > 12 else 0.45  # inches per cell
+        self.fig = new_figure(max(3.0, scale * w + 0.4), max(3.0, scale * h + 0.7), dpi=dpi)
+        ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.86))
+        self.ax = ax
+        self._img = ax.imshow(np.ones((h, w, 3)), interpolation="nearest", zorder=0)
+        ax.set_xlim(-0.5, w - 0.5)
+        ax.set_ylim(h - 0.5, -0.5)
+        ax.set_xticks(np.arange(-0.5, w, 1.0), minor=True)
+        ax.set_yticks(np.arange(-0.5, h, 1.0), minor=True)
+        ax.grid(which="minor", color=palette.GRID_LINE, linewidth=0.5)
+        ax.tick_params(which="both", length=0, labelbottom=False, labelleft=False)
+        self._dyn = [
+            Rectangle((0, 0), 0.8, 0.8, color=palette.DYNAMIC, zorder=2)
+            for _ in range(config.n_dynamic_obstacles)
+        ]
+        for patch in self._dyn:
+            ax.add_patch(patch)
+        self._agents: list[Circle] = []
+        self._labels = []
+        font = 9 if scale > 0.4 else 7
+        for i in range(config.n_agents):
+            disc = Circle(
+                (0, 0), 0.4, facecolor=palette.agent_color(i), edgecolor="black", zorder=3
+            )
+            ax.add_patch(disc)
+            self._agents.append(disc)
+            self._labels.append(
+                ax.text(
+                    0,
+                    0,
+                    str(i),
+                    ha="center",
+                    va="center",
+                    color="white",
+                    fontsize=font,
+                    fontweight="bold",
+                    zorder=4,
+                )
+            )
+        self._title = ax.set_title("", fontsize=10)
+
+    def render(self, world: World, index: int = 0) -> np.ndarray:
+        """(h, w, 3) uint8 RGB frame of env `index` of `world`."""
+        if not 0 <= index < world.static.shape[0]:
+            raise IndexError(f"env index {index} outside a batch of {world.static.shape[0]}")
+        self._img.set_data(cell_colors(world.static[index], world.visits[index]))
+        for square, (r, c) in zip(self._dyn, world.dyn_pos[index], strict=True):
+            square.set_xy((c - 0.4, r - 0.4))
+        for i, (disc, label) in enumerate(zip(self._agents, self._labels, strict=True)):
+            r, c = world.agent_pos[index, i]
+            disc.center = (float(c), float(r))
+            disc.set_alpha(1.0 if world.alive[index, i] else 0.35)
+            label.set_position((float(c), float(r)))
+        cov = 100.0 * world.covered[index] / world.free_cells[index]
+        self._title.set_text(f"t = {world.t[index]}/{self.config.max_steps}   coverage {cov:.1f}%")
+        return figure_to_array(self.fig)
+
+
+def episode_frames(
+    policy: Policy, env_config: EnvConfig, seed: int, dpi: int = 80
+) -> list[np.ndarray]:
+    """Play one episode (env seed `seed`) and return its frames, each (h, w, 3) uint8: the
+    reset state, then one per step until the episode ends (at most max_steps + 1)."""
+    core = CoverageCore(env_config, 1, autoreset=False)
+    renderer = FrameRenderer(env_config, dpi=dpi)
+    obs = core.reset([seed])
+    frames = [renderer.render(core.world)]
+    while not core.world.done[0]:
+        obs = core.step(np.asarray(policy.act(obs, core.world))).obs
+        frames.append(renderer.render(core.world))
+    return frames
+
+
+def write_gif(frames: list[np.ndarray], out: str | Path, fps: float = 4.0) -> Path:
+    """Write frames (each (h, w, 3) uint8, one size) as a looping GIF, atomically."""
+    import imageio.v3 as iio
+
+    if not frames:
+        raise ValueError("write_gif needs at least one frame")
+    if fps <= 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    p = Path(out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=".gif")
+    os.close(fd)
+    try:
+        iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return p
+
+
+def render_episode_gif(
+    policy: Policy, env_config: EnvConfig, seed: int, out: str | Path, fps: float = 4.0
+) -> Path:
+    """Play one episode with env seed `seed` and write it to `out` as a GIF."""
+    return write_gif(episode_frames(policy, env_config, seed), out, fps=fps)
+
+
+# ----------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `covermarl render`."""
+    parser.add_argument(
+        "--policy", required=True, metavar="P", help="planner name or checkpoint path"
+    )
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
+    src.add_argument("--preset", metavar="NAME", help="a preset of configs/")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="episode 0 of `covermarl evaluate --seed S`"
+    )
+    parser.add_argument("--out", required=True, metavar="FILE.gif", help="output GIF")
+    parser.add_argument("--fps", type=float, default=4.0, help="frames per second")
+    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`covermarl render`: animate the first held-out episode of seed S."""
+    from covermarl.experiment.evaluate import load_env_config
+    from covermarl.experiment.policies import PolicySpecError, resolve_policy
+    from covermarl.experiment.seeds import eval_seeds
+
+    try:
+        env_config = load_env_config(args.config, args.preset)
+        policy = resolve_policy(args.policy, env_config, seed=args.seed, device=args.device)
+    except (ConfigError, PolicySpecError, FileNotFoundError) as err:
+        print(f"covermarl render: error: {err}", file=sys.stderr)
+        return 2
+    env_seed = eval_seeds(args.seed, 1)[0]
+    frames = episode_frames(policy, env_config, env_seed)
+    path = write_gif(frames, args.out, fps=args.fps)
+    print(f"wrote {path} ({len(frames)} frames, env seed {env_seed})")
+    return 0
