@@ -17,9 +17,10 @@ from covermarl.env.render import ansi_frame, rgb_frame
 from covermarl.env.types import N_ACTIONS, NOOP, REWARD_TERMS, Observation
 
 _RESET_OPTIONS = ("layout", "agent_starts")
+RENDER_MODES = ("rgb_array", "ansi")
 
 
-class CoverageParallelEnv(ParallelEnv):  # type: ignore[misc]
+class CoverageParallelEnv(ParallelEnv):
     """Multi-agent coverage path planning on a grid (paper sections 3 and 5.1).
 
     `CoverageParallelEnv(render_mode=None, **fields)` takes the `EnvConfig` field names
@@ -96,9 +97,9 @@ class CoverageParallelEnv(ParallelEnv):  # type: ignore[misc]
     `covermarl.env.render`).
     """
 
-    metadata = {  # noqa: RUF012  (PettingZoo reads it as a plain class attribute)
+    metadata: dict[str, Any] = {  # noqa: RUF012  (PettingZoo reads a plain class attribute)
         "name": "covermarl_coverage_v0",
-        "render_modes": ["rgb_array", "ansi"],
+        "render_modes": list(RENDER_MODES),
         "render_fps": 4,
         "is_parallelizable": True,
     }
@@ -106,10 +107,8 @@ class CoverageParallelEnv(ParallelEnv):  # type: ignore[misc]
     def __init__(
         self, render_mode: str | None = None, config: EnvConfig | None = None, **fields: Any
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode {render_mode!r} is not one of {self.metadata['render_modes']}"
-            )
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode {render_mode!r} is not one of {list(RENDER_MODES)}")
         if config is not None and fields:
             raise ConfigError(f"give either config or fields, not both (fields: {sorted(fields)})")
         self.render_mode = render_mode

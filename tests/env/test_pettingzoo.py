@@ -1,0 +1,194 @@
+"""The PettingZoo face: API test kit, seeding over whole episodes, spaces, infos, render."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import covermarl
+from covermarl.env import CoverageCore, EnvConfig
+from covermarl.env.pettingzoo import CoverageParallelEnv
+
+CONFIGS: list[dict[str, Any]] = [
+    {"height": 6, "width": 6, "n_static_obstacles": 4, "max_steps": 30},
+    {
+        "height": 5,
+        "width": 8,
+        "n_static_obstacles": 6,
+        "n_agents": 2,
+        "observation": "pil",
+        "window": 3,
+        "max_steps": 25,
+    },
+    {
+        "height": 6,
+        "width": 6,
+        "n_static_obstacles": 3,
+        "battery_capacity": 0.6,
+        "n_dynamic_obstacles": 2,
+        "window": 7,
+        "max_steps": 40,
+    },
+    {
+        "layout": ["..#..", ".....", "#...."],
+        "n_agents": 2,
+        "agent_starts": [[0, 0], [2, 4]],
+        "n_dynamic_obstacles": 1,
+        "dynamic_starts": [[2, 1]],
+        "max_steps": 20,
+    },
+]
+
+
+def sample(env: CoverageParallelEnv, obs: dict, rng: np.random.Generator) -> dict[str, int]:
+    """Random allowed actions for the live agents."""
+    out = {}
+    for a in env.agents:
+        allowed = np.flatnonzero(obs[a]["action_mask"])
+        out[a] = int(rng.choice(allowed))
+    return out
+
+
+@pytest.mark.parametrize("fields", CONFIGS)
+def test_parallel_api_test_kit(fields: dict[str, Any]) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the kit warns about missing/extra keys
+        parallel_api_test(covermarl.parallel_env(**fields), num_cycles=60)
+
+
+def test_parallel_seed_test_kit() -> None:
+    # the kit samples unmasked actions, so masked ones are played as NoOp here
+    parallel_seed_test(
+        lambda: covermarl.parallel_env(**CONFIGS[2], invalid_action="noop"), num_cycles=50
+    )
+
+
+def play_episode(env: CoverageParallelEnv, seed: int) -> list[Any]:
+    """Every output of one episode with seeded random allowed actions."""
+    obs, infos = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    trace: list[Any] = [obs, infos, env.state()]
+    while env.agents:
+        out = env.step(sample(env, obs, rng))
+        obs = out[0]
+        trace.extend([*out, env.state()])
+    return trace
+
+
+def same(a: Any, b: Any) -> bool:
+    """Deep equality of nested dicts/lists of arrays and floats."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(np.array_equal(a, b))
+
+
+def test_same_seed_same_whole_episodes_and_pz_equals_the_core() -> None:
+    fields = CONFIGS[2]
+    env1, env2 = covermarl.parallel_env(**fields), covermarl.parallel_env(**fields)
+    for seed in (0, 7):
+        t1, t2 = play_episode(env1, seed), play_episode(env2, seed)
+        assert len(t1) > 12 and same(t1, t2)
+    assert not same(play_episode(env1, 1)[2], play_episode(env2, 2)[2])
+    # the adapter's state is the core's global state for the same seed
+    env1.reset(seed=5)
+    core = CoverageCore(EnvConfig.from_dict(fields), 1)
+    o = core.reset(5)
+    flat = np.concatenate([o.state_grid[0].ravel(), o.state_vector[0]])
+    assert np.array_equal(env1.state(), flat)
+
+
+def test_observation_layout_spaces_and_infos() -> None:
+    env = covermarl.parallel_env(**CONFIGS[2])
+    obs, infos = env.reset(seed=3)
+    grid = env.core.last_obs.grid[0]
+    z = env.config.window
+    assert env.observation_space("agent_0") is env.observation_space("agent_0")
+    assert env.metadata["name"] == "covermarl_coverage_v0"
+    for i, a in enumerate(env.possible_agents):
+        o = obs[a]
+        assert o["observation"].shape == (3 * z * z + 4,)
+        assert np.array_equal(o["observation"][: 3 * z * z].reshape(3, z, z), grid[i])
+        assert o["observation"][3 * z * z + 3] == 1.0  # full battery
+        assert o["action_mask"].dtype == np.int8
+        assert env.observation_space(a).contains(o)
+        assert infos[a]["battery"] == pytest.approx(0.6)
+    assert env.state_space.contains(env.state())
+    obs, rew, _, _, infos = env.step({a: 4 for a in env.agents})
+    for a in env.possible_agents:
+        t = infos[a]["reward_terms"]
+        assert set(t) == {"cover", "overlap", "energy", "collision"}
+        assert t["energy"] == pytest.approx(-0.15)
+        assert rew[a] == pytest.approx(sum(t.values()))
+        assert infos[a]["coverage"] == pytest.approx(3 / 33)
+
+
+def test_dead_agent_is_removed_then_the_episode_ends() -> None:
+    env = covermarl.parallel_env(
+        layout=[".....", "....."],
+        n_agents=2,
+        agent_starts=[[0, 0], [0, 4]],
+        battery_capacity=0.22,
+        max_steps=20,
+    )
+    env.reset(seed=0)
+    env.step({"agent_0": 3, "agent_1": 4})  # agent_0 right
+    _, _, term, _, _ = env.step({"agent_0": 3, "agent_1": 4})
+    assert term == {"agent_0": True, "agent_1": False}
+    assert env.agents == ["agent_1"]
+    obs, _, _, _, infos = env.step({"agent_1": 4})
+    assert set(obs) == {"agent_1"} and infos["agent_1"]["battery"] == pytest.approx(0.22)
+    # agent_1 walks left to (0,3), then into the dead agent_0 at (0,2): blocked, -10
+    env.step({"agent_1": 2})
+    assert env.core.world.agent_pos[0].tolist() == [[0, 2], [0, 3]]
+    infos = env.step({"agent_1": 2})[4]
+    assert infos["agent_1"]["reward_terms"]["collision"] == -10
+    assert env.agents == []  # its battery ran out too
+    with pytest.raises(covermarl.env.EnvStateError, match="ended"):
+        env.step({})
+
+
+def test_truncation_at_max_steps() -> None:
+    env = covermarl.parallel_env(height=8, width=8, n_static_obstacles=0, n_agents=1, max_steps=5)
+    env.reset(seed=0)
+    for t in range(5):
+        _, _, term, trunc, _ = env.step({"agent_0": 4})
+        assert trunc == {"agent_0": t == 4} and term == {"agent_0": False}
+    assert env.agents == []
+
+
+def test_reset_options_layout_and_agent_starts() -> None:
+    env = covermarl.parallel_env(height=3, width=4, n_static_obstacles=2, n_agents=2)
+    layout = ["....", ".##.", "...."]
+    env.reset(seed=0, options={"layout": layout, "agent_starts": [[0, 0], [2, 3]]})
+    assert env.core.world.static[0].tolist() == [[c == "#" for c in row] for row in layout]
+    assert env.core.world.agent_pos[0].tolist() == [[0, 0], [2, 3]]
+    env.reset(seed=0)  # options apply to one reset only
+    assert env.core.world.static[0].sum() == 2 and env.config.layout is None
+    with pytest.raises(covermarl.config_io.ConfigError, match="3x3"):
+        env.reset(options={"layout": ["...", "...", "..."]})
+
+
+def test_render_modes() -> None:
+    env = covermarl.parallel_env(render_mode="rgb_array", **CONFIGS[2])
+    obs, _ = env.reset(seed=2)
+    first = env.render()
+    assert isinstance(first, np.ndarray)
+    assert first.shape == (6 * 16, 6 * 16, 3) and first.dtype == np.uint8
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        obs = env.step(sample(env, obs, rng))[0]
+    later = env.render()
+    assert isinstance(later, np.ndarray) and not np.array_equal(first, later)
+    text = covermarl.parallel_env(render_mode="ansi", **CONFIGS[3])
+    text.reset(seed=0)
+    frame = text.render()
+    assert isinstance(frame, str)
+    assert frame.splitlines() == ["t=0 coverage=15.4%", "0.#..", ".....", "#X..1"]
+    with pytest.raises(ValueError, match="render_mode"):
+        covermarl.parallel_env(render_mode="human")
