@@ -164,11 +164,15 @@ class EnvConfig:
         # Workaround: config_io's fixed-length tuple coercion swaps types and values, so the
         # (row, col) lists are converted here and left out of the generic path.
         rest = {k: v for k, v in data.items() if k not in _CELL_LISTS}
-        cells = {k: _cell_list(data[k], f"env.{k}") for k in _CELL_LISTS if k in data}
+        cells: dict[str, Any] = {
+            k: _cell_list(data[k], f"env.{k}") for k in _CELL_LISTS if k in data
+        }
         if not cells:
             return from_dict(cls, rest, where="env")
         base = from_dict(cls, {**rest, "n_agents": 1, "n_dynamic_obstacles": 0}, where="env")
-        counts = {k: rest.get(k, getattr(cls, k)) for k in ("n_agents", "n_dynamic_obstacles")}
+        counts: dict[str, Any] = {
+            k: rest.get(k, getattr(cls, k)) for k in ("n_agents", "n_dynamic_obstacles")
+        }
         try:
             return dataclasses.replace(base, **counts, **cells)
         except TypeError as err:
