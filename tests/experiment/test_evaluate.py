@@ -7,6 +7,7 @@ import itertools
 import json
 import sys
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -234,3 +235,17 @@ def test_planners_evaluate_when_available():
             P.resolve_policy(name, TINY, seed=0), TINY, episodes=2, policy_name=name
         )
         assert rep == again, name
+
+
+def test_report_matches_the_documented_json_schema():
+    jsonschema = pytest.importorskip("jsonschema")
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "evaluation.md").read_text()
+    block = doc.split("## JSON schema", 1)[1].split("```json", 1)[1].split("```", 1)[0]
+    schema = json.loads(block)
+    rep = evaluate_policy(RandomPolicy(), TINY, episodes=3, keep_episodes=True, record_visits=True)
+    jsonschema.validate(json.loads(json.dumps(rep)), schema)
+    broken = copy.deepcopy(rep)
+    broken["summary"]["return"]["ci95"] = [0.0]
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(broken, schema)
