@@ -1,0 +1,203 @@
+"""Checkpoints: atomic `torch.save` of everything a run needs to continue or to act.
+
+A checkpoint file (`last.pt`, `best.pt`) is a dict:
+
+| key | content |
+| --- | --- |
+| `format`, `kind` | `CHECKPOINT_FORMAT`, `"covermarl-maddpg"` |
+| `config` | the resolved `ExperimentConfig` as a dict |
+| `learner` | networks, targets, optimizers, curiosity + its optimizer, Gumbel generator |
+| `sampler` | sampler state (PER priorities and beta position) |
+| `storage` | replay storage (only with `train.save_replay`, else None) |
+| `collector` | the core's full state (seeds, episode counters, maps), obs, episode sums |
+| `trainer` | schedule position (episodes, steps, update accumulator, best eval), hidden |
+| `rng` | NumPy generator state, torch global RNG state |
+
+Writes go to a temporary file in the same folder, then `os.replace`, so a crash never leaves
+a half-written checkpoint. `read_checkpoint` raises `CheckpointError` for a missing,
+truncated, foreign or mismatched file. `load_policy` turns a checkpoint (or a run folder:
+its `best.pt`, else `last.pt`) into a greedy `Policy`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from covermarl.env.config import EnvConfig
+from covermarl.env.core import CoverageCore
+from covermarl.experiment.config import ConfigError, ExperimentConfig
+
+__all__ = [
+    "CHECKPOINT_FORMAT",
+    "CheckpointError",
+    "build_learner",
+    "dims_for",
+    "load_policy",
+    "read_checkpoint",
+    "resolve_checkpoint_path",
+    "write_checkpoint",
+]
+
+CHECKPOINT_FORMAT = 1
+"""Version of the checkpoint layout; bumped when it changes."""
+_KIND = "covermarl-maddpg"
+_REQUIRED = ("format", "kind", "config", "learner")
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, corrupt, of another format, or does not match the run."""
+
+
+def dims_for(env: EnvConfig) -> Any:
+    """Network input shapes (`covermarl.algos.maddpg.Dims`) for an env config."""
+    from covermarl.algos.maddpg import Dims
+
+    core = CoverageCore(env, num_envs=1)
+    return Dims(
+        grid_shape=core.grid_shape,
+        vector_dim=core.vector_dim,
+        state_shape=core.state_shape,
+        state_vector_dim=core.state_vector_dim,
+        n_agents=env.n_agents,
+    )
+
+
+def build_learner(config: ExperimentConfig, device: str = "cpu") -> Any:
+    """A fresh `MADDPG` learner for `config`, seeded with `train.seed`."""
+    from covermarl.algos.maddpg import MADDPG
+
+    return MADDPG(
+        dims_for(config.env),
+        config.algo,
+        config.model,
+        config.curiosity,
+        device=device,
+        seed=config.train.seed,
+    )
+
+
+def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
+    """Atomically write `payload` (temp file in the same folder + `os.replace`).
+
+    Raises:
+        CheckpointError: a network parameter is NaN/inf (a diverged state is never saved).
+    """
+    learner = payload.get("learner", {})
+    for name in ("actors", "critics"):
+        for key, value in learner.get(name, {}).items():
+            floating = torch.is_tensor(value) and value.is_floating_point()
+            if floating and not bool(torch.isfinite(value).all()):
+                raise CheckpointError(f"refusing to save: {name}.{key} is not finite")
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        torch.save({"format": CHECKPOINT_FORMAT, "kind": _KIND, **payload}, tmp)
+        os.replace(tmp, p)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def resolve_checkpoint_path(path: str | Path, prefer: str = "best.pt") -> Path:
+    """A checkpoint file, or a run folder's `prefer` (falling back to the other one)."""
+    p = Path(path)
+    if p.is_dir():
+        for name in (prefer, "last.pt" if prefer == "best.pt" else "best.pt"):
+            if (p / name).is_file():
+                return p / name
+        raise CheckpointError(f"run folder {p} holds no best.pt or last.pt")
+    if not p.is_file():
+        raise CheckpointError(f"checkpoint not found: {p}")
+    return p
+
+
+def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, Any]:
+    """Load and validate a checkpoint dict.
+
+    Raises:
+        CheckpointError: missing file, unreadable/truncated data, not a covermarl
+            checkpoint, another format version, or an invalid stored config.
+    """
+    p = resolve_checkpoint_path(path)
+    try:
+        data = torch.load(p, map_location=map_location, weights_only=False)
+    except Exception as err:  # torch raises many types for corrupt files
+        raise CheckpointError(f"cannot read checkpoint {p}: {type(err).__name__}: {err}") from err
+    if not isinstance(data, dict) or data.get("kind") != _KIND:
+        raise CheckpointError(f"{p} is not a covermarl MADDPG checkpoint")
+    missing = [key for key in _REQUIRED if key not in data]
+    if missing:
+        raise CheckpointError(f"checkpoint {p} is missing {missing}")
+    if data["format"] != CHECKPOINT_FORMAT:
+        raise CheckpointError(
+            f"checkpoint {p} has format {data['format']}, this code reads {CHECKPOINT_FORMAT}"
+        )
+    try:
+        data["config_obj"] = ExperimentConfig.from_dict(data["config"])
+    except ConfigError as err:
+        raise CheckpointError(f"checkpoint {p} holds an invalid config: {err}") from err
+    data["path"] = str(p)
+    return data
+
+
+def config_differences(a: ExperimentConfig, b: ExperimentConfig) -> list[str]:
+    """Dotted keys whose values differ, ignoring what may change on resume
+    (`train.episodes`, `train.device`, `train.torch_threads`)."""
+    ignore = {"train.episodes", "train.device", "train.torch_threads"}
+
+    def flat(d: Any, prefix: str = "") -> dict[str, Any]:
+        if isinstance(d, dict):
+            out: dict[str, Any] = {}
+            for k, v in d.items():
+                out.update(flat(v, f"{prefix}{k}."))
+            return out
+        return {prefix[:-1]: d}
+
+    fa, fb = flat(a.to_dict()), flat(b.to_dict())
+    keys = sorted(set(fa) | set(fb))
+    return [k for k in keys if k not in ignore and not _same(fa.get(k), fb.get(k))]
+
+
+def _same(x: Any, y: Any) -> bool:
+    if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
+        return True
+    return bool(x == y)
+
+
+def load_learner_state(learner: Any, state: dict[str, Any], where: str) -> None:
+    """`learner.load_state_dict(state)`, turning shape/key mismatches into `CheckpointError`."""
+    try:
+        learner.load_state_dict(state)
+    except (KeyError, RuntimeError, ValueError, TypeError) as err:
+        raise CheckpointError(f"checkpoint {where} does not match the networks: {err}") from err
+
+
+def load_policy(path: str | Path, device: str = "cpu") -> tuple[Any, EnvConfig]:
+    """A checkpoint file or run folder (its `best.pt`) as a greedy policy.
+
+    Returns:
+        (`LearnedPolicy` with masked-argmax actions, per-env LSTM state reset at
+        `obs.first`; the `EnvConfig` it was trained on).
+
+    Raises:
+        CheckpointError: unreadable, foreign or mismatched checkpoint.
+    """
+    data = read_checkpoint(path, map_location=device)
+    config: ExperimentConfig = data["config_obj"]
+    learner = build_learner(config, device=device)
+    try:
+        learner.load_state_dict(data["learner"], actors_only=True)
+    except (KeyError, RuntimeError, ValueError, TypeError) as err:
+        raise CheckpointError(
+            f"checkpoint {data['path']} does not match its config: {err}"
+        ) from err
+    for net in learner.actors:
+        net.eval()
+    name = f"maddpg:{Path(data['path']).parent.name}/{Path(data['path']).name}"
+    return learner.policy(greedy=True, name=name), config.env

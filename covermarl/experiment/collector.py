@@ -1,0 +1,212 @@
+"""Experience collection on the batched core: E envs stepped at once, straight into replay.
+
+`Collector.step(actions)` steps the `CoverageCore`, writes one row of the replay `Storage`
+(the true next observation from `StepResult.next_obs()`, compact dtypes) and returns the
+episodes that finished with their statistics. It never goes through the PettingZoo dict API.
+
+Storage layout, per env (k agents, window z, C channels, H x W map, S = 2 + 3k):
+
+| key | shape | dtype |
+| --- | --- | --- |
+| grid, next_grid | (k, C, z, z) | uint8 |
+| vector, next_vector | (k, V) | float32 |
+| mask, next_mask | (k, 5) | bool |
+| state_grid, next_state_grid | (5, H, W) | uint8 |
+| state_vector, next_state_vector | (S,) | float32 |
+| action | (k,) | int8 |
+| reward | (k,) | float32 |
+| terminated | (k,) | bool (agent terminated after the step; not the time limit) |
+| first | () | bool (the step's observation starts an episode) |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from covermarl.buffers import Storage
+from covermarl.env.core import CoverageCore
+from covermarl.env.types import N_ACTIONS, REWARD_TERMS, Observation, StepResult
+
+__all__ = ["Collector", "EpisodeStats", "core_state", "load_core_state", "storage_specs"]
+
+
+def storage_specs(core: CoverageCore) -> dict[str, tuple[tuple[int, ...], Any]]:
+    """Replay specs for transitions of `core` (see the module table)."""
+    k = core.n_agents
+    g, v = (k, *core.grid_shape), (k, core.vector_dim)
+    sg, sv = core.state_shape, (core.state_vector_dim,)
+    return {
+        "grid": (g, np.uint8),
+        "vector": (v, np.float32),
+        "mask": ((k, N_ACTIONS), np.bool_),
+        "state_grid": (sg, np.uint8),
+        "state_vector": (sv, np.float32),
+        "action": ((k,), np.int8),
+        "reward": ((k,), np.float32),
+        "terminated": ((k,), np.bool_),
+        "next_grid": (g, np.uint8),
+        "next_vector": (v, np.float32),
+        "next_mask": ((k, N_ACTIONS), np.bool_),
+        "next_state_grid": (sg, np.uint8),
+        "next_state_vector": (sv, np.float32),
+        "first": ((), np.bool_),
+    }
+
+
+@dataclass
+class EpisodeStats:
+    """One finished training episode (returns summed over steps, averaged over agents)."""
+
+    env: int
+    """Env index in the batch."""
+    coverage: float
+    """Covered fraction of free cells at the end."""
+    ret: float
+    """Extrinsic return per agent (mean over agents of the summed rewards)."""
+    length: int
+    """Steps taken."""
+    terms: dict[str, float] = field(default_factory=dict)
+    """Per-agent mean return of each reward term (`REWARD_TERMS`)."""
+    intrinsic: float = 0.0
+    """Per-agent mean summed curiosity reward (0 when curiosity is off); never in evaluation."""
+
+
+class Collector:
+    """Steps E envs and stores every transition.
+
+    Args:
+        core: the batched env (already constructed; `reset` is called here with `seeds`).
+        storage: replay storage built from `storage_specs(core)`.
+        seeds: E training env seeds (`covermarl.experiment.seeds.train_seeds`).
+    """
+
+    def __init__(self, core: CoverageCore, storage: Storage, seeds: list[int]) -> None:
+        self.core = core
+        self.storage = storage
+        self.obs: Observation = core.reset(seeds)
+        e, k = core.num_envs, core.n_agents
+        self.ep_return = np.zeros((e, k), dtype=np.float64)
+        self.ep_terms = np.zeros((e, k, len(REWARD_TERMS)), dtype=np.float64)
+        self.ep_intrinsic = np.zeros((e, k), dtype=np.float64)
+        self.ep_len = np.zeros(e, dtype=np.int64)
+
+    def step(
+        self,
+        actions: np.ndarray,
+        intrinsic_fn: Callable[[Observation, np.ndarray, Observation], np.ndarray] | None = None,
+    ) -> tuple[StepResult, list[EpisodeStats]]:
+        """Play `actions (E,k)`, store the transition row, return finished episodes.
+
+        `intrinsic_fn(obs, actions, next_obs) -> (E,k)`: curiosity reward of the step, summed
+        into the episode statistics for logging only (never stored, never evaluated).
+        """
+        obs = self.obs
+        res = self.core.step(actions)
+        nxt = res.next_obs()
+        intrinsic = None if intrinsic_fn is None else intrinsic_fn(obs, actions, nxt)
+        self.storage.add(
+            {
+                "grid": obs.grid,
+                "vector": obs.vector,
+                "mask": obs.mask,
+                "state_grid": obs.state_grid,
+                "state_vector": obs.state_vector,
+                "action": actions.astype(np.int8),
+                "reward": res.reward,
+                "terminated": res.agent_terminated,
+                "next_grid": nxt.grid,
+                "next_vector": nxt.vector,
+                "next_mask": nxt.mask,
+                "next_state_grid": nxt.state_grid,
+                "next_state_vector": nxt.state_vector,
+                "first": obs.first,
+            }
+        )
+        self.ep_return += res.reward
+        self.ep_terms += res.reward_terms
+        if intrinsic is not None:
+            self.ep_intrinsic += intrinsic
+        self.ep_len += 1
+        done: list[EpisodeStats] = []
+        for i in res.done_idx.tolist():
+            done.append(
+                EpisodeStats(
+                    env=i,
+                    coverage=float(res.coverage[i]),
+                    ret=float(self.ep_return[i].mean()),
+                    length=int(self.ep_len[i]),
+                    terms={
+                        name: float(self.ep_terms[i, :, j].mean())
+                        for j, name in enumerate(REWARD_TERMS)
+                    },
+                    intrinsic=float(self.ep_intrinsic[i].mean()),
+                )
+            )
+        if res.done_idx.size:
+            self.ep_return[res.done_idx] = 0.0
+            self.ep_terms[res.done_idx] = 0.0
+            self.ep_intrinsic[res.done_idx] = 0.0
+            self.ep_len[res.done_idx] = 0
+        self.obs = res.obs
+        return res, done
+
+    # ------------------------------------------------------------------ checkpointing
+    def state_dict(self) -> dict[str, Any]:
+        """Core state, current observation and the running episode accumulators."""
+        return {
+            "core": core_state(self.core),
+            "obs": self.obs.copy(),
+            "ep_return": self.ep_return.copy(),
+            "ep_terms": self.ep_terms.copy(),
+            "ep_intrinsic": self.ep_intrinsic.copy(),
+            "ep_len": self.ep_len.copy(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore `state_dict()` (same env config and E)."""
+        load_core_state(self.core, state["core"])
+        self.obs = state["obs"].copy()
+        for name in ("ep_return", "ep_terms", "ep_intrinsic", "ep_len"):
+            own, new = getattr(self, name), np.asarray(state[name])
+            if own.shape != new.shape:
+                raise ValueError(
+                    f"collector state {name} has shape {new.shape}, expected {own.shape}"
+                )
+            own[...] = new
+
+
+# The core has no state_dict of its own yet; these two capture every array attribute it
+# keeps (seeds, episode counters, world, canvas, masks) so a resumed run continues the exact
+# episode stream. They read the core's private attributes on purpose: see the report.
+_CORE_FIELDS = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first", "_move_ok")
+
+
+def core_state(core: CoverageCore) -> dict[str, Any]:
+    """Snapshot of a `CoverageCore`'s full state (copies)."""
+    state: dict[str, Any] = {name: copy_value(getattr(core, name)) for name in _CORE_FIELDS}
+    state["world"] = core.world.copy()
+    state["obs"] = None if core._obs is None else core._obs.copy()
+    state["num_envs"] = core.num_envs
+    return state
+
+
+def load_core_state(core: CoverageCore, state: dict[str, Any]) -> None:
+    """Restore `core_state()` into `core` (same config and E)."""
+    if state["num_envs"] != core.num_envs:
+        raise ValueError(f"core state has {state['num_envs']} envs, this core {core.num_envs}")
+    for name in _CORE_FIELDS:
+        own, new = getattr(core, name), state[name]
+        if isinstance(own, np.ndarray) and own.shape != np.shape(new):
+            raise ValueError(f"core state {name} has shape {np.shape(new)}, expected {own.shape}")
+        setattr(core, name, copy_value(new))
+    core.world = state["world"].copy()
+    core._obs = None if state["obs"] is None else state["obs"].copy()
+
+
+def copy_value(value: Any) -> Any:
+    """Copy NumPy arrays; return other (immutable) values as they are."""
+    return value.copy() if isinstance(value, np.ndarray) else value

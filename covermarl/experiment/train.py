@@ -1,0 +1,667 @@
+"""`covermarl train`: train MADDPG (and the paper's framework) on the batched core.
+
+One loop, E envs at a time (`train.num_envs`):
+
+1. act: uniformly random allowed actions for the first `train.warmup_steps` transitions, then
+   the actors' masked Gumbel-softmax samples (LSTM state kept per env, zeroed at `first`);
+2. step the core, store the transition (true next observation) in replay;
+3. `train.updates_per_step` MADDPG updates per batched step (fractional = every 1/x steps),
+   once the replay holds `max(batch_size, warmup_steps)` transitions; PER priorities from
+   the critics' TD errors (mean |delta| over agents; windows: eta max + (1 - eta) mean);
+4. log finished episodes; every `train.eval_every` episodes a held-out greedy evaluation
+   (odd seed stream) that keeps `best.pt`; every `train.checkpoint_every` episodes `last.pt`.
+
+The run folder holds `config.yaml` (resolved), `episodes.csv`, `updates.csv`, `eval.csv`,
+`tb/` (TensorBoard), `last.pt`, `best.pt`, `curves.png`, `final_eval.json`, `run.log`.
+`--resume DIR` continues from `DIR/last.pt` (bit-identical to an uninterrupted run when the
+replay was saved, `train.save_replay`; otherwise the replay refills first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from covermarl.algos.maddpg import MADDPG, Batch, NonFiniteLossError
+from covermarl.buffers import (
+    PrioritizedSampler,
+    SequenceSampler,
+    Storage,
+    UniformSampler,
+    combine_td_errors,
+)
+from covermarl.env.core import CoverageCore
+from covermarl.env.types import Observation
+from covermarl.experiment.checkpoint import (
+    CheckpointError,
+    build_learner,
+    config_differences,
+    load_learner_state,
+    read_checkpoint,
+    write_checkpoint,
+)
+from covermarl.experiment.collector import Collector, storage_specs
+from covermarl.experiment.config import (
+    ConfigError,
+    ExperimentConfig,
+    load_experiment_config,
+    save_experiment_config,
+)
+from covermarl.experiment.logger import MetricsLogger, read_csv
+from covermarl.experiment.seeds import train_seeds
+
+__all__ = ["NonFiniteLossError", "Trainer", "add_arguments", "run", "train"]
+
+
+def _evaluate(policy: Any, config: ExperimentConfig, episodes: int) -> dict[str, Any]:
+    """Held-out greedy evaluation through the evaluation harness (odd seed stream)."""
+    from covermarl.experiment.evaluate import evaluate_policy
+
+    result: dict[str, Any] = evaluate_policy(
+        policy, config.env, episodes, seed=config.eval.seed, progress=False, policy_name=policy.name
+    )
+    return result
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=float))
+    os.replace(tmp, path)
+
+
+def plot_training_curves(run_dir: str | Path, out: str | Path | None = None) -> Path | None:
+    """PNG of per-episode return and coverage over training (paper Fig. 4b/5b).
+
+    Uses `covermarl.viz.plots.training_curves` when it exists, else a small matplotlib
+    figure: raw values and a moving average, plus held-out eval coverage. None when there is
+    nothing to plot.
+    """
+    run_dir = Path(run_dir)
+    out = Path(out) if out is not None else run_dir / "curves.png"
+    rows = read_csv(run_dir / "episodes.csv")
+    if not rows:
+        return None
+    try:
+        from covermarl.viz.plots import training_curves
+
+        training_curves(run_dir / "episodes.csv", out, title=f"training: {run_dir.name}")
+        return out
+    except (ImportError, AttributeError):
+        pass
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = np.array([r["episode"] for r in rows])
+    evals = read_csv(run_dir / "eval.csv")
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for ax, key, label, scale in (
+        (axes[0], "return", "return per agent", 1.0),
+        (axes[1], "coverage", "coverage (%)", 100.0),
+    ):
+        y = np.array([r[key] for r in rows]) * scale
+        win = max(1, len(y) // 50)
+        ax.plot(ep, y, color="0.75", lw=0.6, label="episode")
+        if len(y) >= win:
+            smooth = np.convolve(y, np.ones(win) / win, mode="valid")
+            ax.plot(ep[win - 1 :], smooth, color="C0", lw=1.5, label=f"mean of {win}")
+        if key == "coverage" and evals:
+            ax.plot(
+                [r["episode"] for r in evals],
+                [r["coverage_pct"] for r in evals],
+                "o-",
+                color="C3",
+                ms=3,
+                label="held-out eval (greedy)",
+            )
+        ax.set_xlabel("episode")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = out.with_name(out.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+    return out
+
+
+class Trainer:
+    """The training loop's state: env + replay + learner + schedule (see module docstring).
+
+    Args:
+        config: the resolved experiment config.
+        run_dir: the run folder.
+        progress: show a tqdm progress bar.
+        tensorboard: write TensorBoard events beside the CSVs.
+    """
+
+    def __init__(
+        self,
+        config: ExperimentConfig,
+        run_dir: str | Path,
+        progress: bool = True,
+        tensorboard: bool = True,
+    ) -> None:
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        self.tensorboard = tensorboard
+        tc = config.train
+        if tc.device == "cuda" and not torch.cuda.is_available():
+            raise ConfigError("train.device is 'cuda' but torch sees no CUDA device")
+        if tc.torch_threads:
+            torch.set_num_threads(tc.torch_threads)
+        e = tc.num_envs
+        self.core = CoverageCore(config.env, num_envs=e)
+        rc = config.replay
+        cap_steps = max(1, rc.capacity // e)
+        self.storage = Storage(storage_specs(self.core), cap_steps, e)
+        self.collector = Collector(self.core, self.storage, train_seeds(tc.seed, e))
+        self.learner: MADDPG = build_learner(config, device=tc.device)
+        self.rng = np.random.default_rng(tc.seed)
+        self.beta_steps = rc.beta_steps if rc.beta_steps is not None else self.expected_updates()
+        self.sampler = self._make_sampler(self.beta_steps)
+        self.hidden = self.learner.initial_hidden(e)
+        # schedule position
+        self.episodes_done = 0
+        self.env_steps = 0  # transitions (one env step of all agents)
+        self.update_acc = 0.0
+        self.next_eval = tc.eval_every if tc.eval_every else math.inf
+        self.next_ckpt = tc.checkpoint_every
+        self.best_eval = -math.inf
+        self._metric_sums: dict[str, float] = {}
+        self._metric_count = 0
+
+    # ------------------------------------------------------------------ setup
+    def expected_updates(self) -> int:
+        """Updates the schedule will make over `train.episodes` (for the PER beta schedule)."""
+        tc = self.config.train
+        steps = tc.episodes * self.config.env.max_steps / tc.num_envs
+        warm = max(tc.warmup_steps, self.config.replay.batch_size) / tc.num_envs
+        return max(1, int(tc.updates_per_step * max(0.0, steps - warm)))
+
+    def _make_sampler(self, beta_steps: int) -> Any:
+        rc = self.config.replay
+        if self.config.recurrent:
+            return SequenceSampler(
+                self.storage,
+                rc.seq_len,
+                rc.burn_in,
+                rc.prioritized,
+                alpha=rc.alpha,
+                beta_start=rc.beta_start,
+                beta_steps=beta_steps,
+                eps=rc.eps,
+            )
+        if rc.prioritized:
+            return PrioritizedSampler(self.storage, rc.alpha, rc.beta_start, beta_steps, rc.eps)
+        return UniformSampler(self.storage)
+
+    @property
+    def replay_ready(self) -> bool:
+        """Enough stored transitions to learn (after a resume without replay: refilled)."""
+        rc, tc = self.config.replay, self.config.train
+        need = max(rc.batch_size, min(tc.warmup_steps, self.storage.capacity))
+        if len(self.storage) < need:
+            return False
+        return not (self.config.recurrent and self.sampler.num_valid_starts == 0)
+
+    # ------------------------------------------------------------------ acting
+    def _actions(self, obs: Observation) -> np.ndarray:
+        warm = self.env_steps < self.config.train.warmup_steps
+        if self.learner.recurrent or not warm:
+            actions, self.hidden = self.learner.act(obs, self.hidden, explore=True)
+            if not warm:
+                return actions
+        # uniform over allowed actions
+        u = self.rng.random(obs.mask.shape)
+        u[~obs.mask] = -1.0
+        return u.argmax(-1).astype(np.int64)
+
+    def _intrinsic_fn(self) -> Any:
+        cur = self.learner.curiosity
+        if cur is None:
+            return None
+        dev = self.learner.device
+
+        def fn(obs: Observation, actions: np.ndarray, nxt: Observation) -> np.ndarray:
+            e, k = actions.shape
+
+            def flat(x: np.ndarray) -> torch.Tensor:
+                return torch.from_numpy(x.reshape(e * k, *x.shape[2:])).to(dev)
+
+            r = cur.intrinsic_reward(
+                flat(obs.grid),
+                flat(obs.vector),
+                torch.from_numpy(actions.reshape(-1)).to(dev),
+                flat(nxt.grid),
+                flat(nxt.vector),
+                update_stats=False,
+            )
+            out: np.ndarray = r.view(e, k).cpu().numpy()
+            return out
+
+        return fn
+
+    # ------------------------------------------------------------------ learning
+    def sample_batch(self) -> tuple[Batch, Any]:
+        """Draw a replay batch and turn it into tensors (time first)."""
+        bs = self.config.replay.batch_size
+        sb = self.sampler.sample(bs, self.rng)
+        data = self.storage.gather(sb.t_idx, sb.e_idx)
+        dev = self.learner.device
+        seq = self.config.recurrent
+
+        def t(x: np.ndarray) -> torch.Tensor:
+            a = torch.from_numpy(x)
+            a = a.transpose(0, 1) if seq else a.unsqueeze(0)  # (T, B, ...)
+            return a.to(dev)
+
+        burn = self.sampler.burn_in if seq else 0
+        if seq:
+            assert not sb.loss_mask[:, :burn].any() and sb.loss_mask[:, burn:].all()
+        batch = Batch(
+            grid=t(data["grid"]),
+            vector=t(data["vector"]),
+            mask=t(data["mask"]),
+            state_grid=t(data["state_grid"]),
+            state_vector=t(data["state_vector"]),
+            action=t(data["action"]).to(torch.int64),
+            reward=t(data["reward"]),
+            terminated=t(data["terminated"]),
+            next_grid=t(data["next_grid"]),
+            next_vector=t(data["next_vector"]),
+            next_mask=t(data["next_mask"]),
+            next_state_grid=t(data["next_state_grid"]),
+            next_state_vector=t(data["next_state_vector"]),
+            first=t(data["first"]),
+            weights=torch.from_numpy(sb.weights).to(dev),
+            burn_in=burn,
+        )
+        return batch, sb
+
+    def update_once(self) -> dict[str, float]:
+        """One learner update on a sampled batch; PER priorities refreshed from |td|."""
+        batch, sb = self.sample_batch()
+        metrics, td_abs = self.learner.update(batch)  # td_abs (T', B)
+        if self.config.replay.prioritized:
+            if self.config.recurrent:
+                prio = combine_td_errors(td_abs.T, eta=self.config.replay.eta)
+            else:
+                prio = td_abs[0]
+            self.sampler.update_priorities(sb.t_idx, sb.e_idx, prio)
+            metrics["beta"] = float(self.sampler.beta)
+        return metrics
+
+    # ------------------------------------------------------------------ checkpoints
+    def payload(self, with_replay: bool) -> dict[str, Any]:
+        """Everything to continue the run (see `covermarl.experiment.checkpoint`)."""
+        hidden = None if self.hidden is None else (self.hidden[0].cpu(), self.hidden[1].cpu())
+        return {
+            "config": self.config.to_dict(),
+            "learner": self.learner.state_dict(),
+            "sampler": self.sampler.state_dict(),
+            "storage": self.storage.state_dict() if with_replay else None,
+            "collector": self.collector.state_dict(),
+            "trainer": {
+                "episodes_done": self.episodes_done,
+                "env_steps": self.env_steps,
+                "update_acc": self.update_acc,
+                "next_eval": self.next_eval,
+                "next_ckpt": self.next_ckpt,
+                "best_eval": self.best_eval,
+                "beta_steps": self.beta_steps,
+                "hidden": hidden,
+                "metric_sums": dict(self._metric_sums),
+                "metric_count": self._metric_count,
+            },
+            "rng": {
+                "numpy": self.rng.bit_generator.state,
+                "torch": torch.get_rng_state(),
+            },
+        }
+
+    def save(self, name: str = "last.pt", with_replay: bool | None = None) -> Path:
+        """Write `<run>/<name>` atomically."""
+        path = self.run_dir / name
+        replay = self.config.train.save_replay if with_replay is None else with_replay
+        write_checkpoint(path, self.payload(replay))
+        return path
+
+    def restore(self, path: str | Path) -> None:
+        """Load a checkpoint written by `save` into this trainer.
+
+        Raises:
+            CheckpointError: unreadable file, or a config that differs from this run's in
+                anything but `train.episodes`, `train.device`, `train.torch_threads`.
+        """
+        data = read_checkpoint(path, map_location=str(self.learner.device))
+        diffs = config_differences(data["config_obj"], self.config)
+        if diffs:
+            raise CheckpointError(
+                f"checkpoint {data['path']} was written for another config; differing keys: {diffs}"
+            )
+        tr = data.get("trainer")
+        if tr is None or data.get("collector") is None:
+            raise CheckpointError(f"checkpoint {data['path']} has no training state to resume")
+        try:
+            load_learner_state(self.learner, data["learner"], data["path"])
+            if tr["beta_steps"] != self.beta_steps:
+                self.beta_steps = int(tr["beta_steps"])
+                self.sampler = self._make_sampler(self.beta_steps)
+            self.collector.load_state_dict(data["collector"])
+            if data.get("storage") is not None:
+                self.storage.load_state_dict(data["storage"])
+                self.sampler.load_state_dict(data["sampler"])
+            else:
+                self._restore_schedule_only(data["sampler"])
+            self.rng.bit_generator.state = data["rng"]["numpy"]
+            torch.set_rng_state(data["rng"]["torch"])
+        except (KeyError, ValueError, RuntimeError, TypeError) as err:
+            if isinstance(err, CheckpointError):
+                raise
+            raise CheckpointError(
+                f"checkpoint {data['path']} does not match this run: {err}"
+            ) from err
+        dev = self.learner.device
+        h = tr["hidden"]
+        self.hidden = None if h is None else (h[0].to(dev), h[1].to(dev))
+        self.episodes_done = int(tr["episodes_done"])
+        self.env_steps = int(tr["env_steps"])
+        self.update_acc = float(tr["update_acc"])
+        self.next_eval = tr["next_eval"]
+        self.next_ckpt = tr["next_ckpt"]
+        self.best_eval = float(tr["best_eval"])
+        self._metric_sums = dict(tr["metric_sums"])
+        self._metric_count = int(tr["metric_count"])
+
+    def _restore_schedule_only(self, sampler_state: dict[str, Any]) -> None:
+        """Without the replay, priorities are meaningless; keep only the beta position."""
+        if not self.config.replay.prioritized:
+            return
+        per = sampler_state.get("per", sampler_state)
+        core = getattr(self.sampler, "core", None) or getattr(self.sampler, "_core", None)
+        if core is not None and "step" in per:
+            core.step = int(per["step"])  # the samplers expose no setter (see report)
+
+    # ------------------------------------------------------------------ the loop
+    def log(self, msg: str) -> None:
+        """Print a run-log line and append it to `<run>/run.log`."""
+        from tqdm import tqdm
+
+        tqdm.write(msg)
+        with (self.run_dir / "run.log").open("a") as f:
+            f.write(msg + "\n")
+
+    def run(self, episodes: int | None = None) -> dict[str, Any]:
+        """Train until `episodes` (default `train.episodes`) episodes are done.
+
+        Returns the summary of `train`. Raises `NonFiniteLossError` (naming the loss) when a
+        loss diverges; `last.pt` then still holds the last good state.
+        """
+        from tqdm import tqdm
+
+        cfg, tc = self.config, self.config.train
+        target = tc.episodes if episodes is None else episodes
+        logger = MetricsLogger(
+            self.run_dir,
+            tensorboard=self.tensorboard,
+            resume_at={
+                "episodes": self.episodes_done,
+                "updates": self.learner.updates,
+                "eval": self.episodes_done,
+            },
+        )
+        self.log(
+            f"run {self.run_dir}: {cfg.env.height}x{cfg.env.width} {cfg.env.observation} "
+            f"w{cfg.env.window}, k={cfg.env.n_agents}, E={tc.num_envs}, actor={cfg.model.actor}, "
+            f"critic={cfg.model.critic}, shared={cfg.algo.share_parameters}, "
+            f"PER={cfg.replay.prioritized}, curiosity={cfg.curiosity.enabled}, "
+            f"device={self.learner.device}"
+        )
+        self.log(
+            f"replay: {self.storage.capacity} transitions preallocated, "
+            f"{self.storage.nbytes / 2**20:.1f} MiB (uint8 grids, bool masks, int8 actions)"
+        )
+        intrinsic_fn = self._intrinsic_fn()
+        bar = tqdm(total=target, initial=min(self.episodes_done, target), disable=not self.progress,
+                   unit="ep", dynamic_ncols=True)  # fmt: skip
+        t0, steps0, upd0 = time.perf_counter(), self.env_steps, self.learner.updates
+        last_cov, last_ret = float("nan"), float("nan")
+        e = tc.num_envs
+        try:
+            while self.episodes_done < target:
+                actions = self._actions(self.collector.obs)
+                _, finished = self.collector.step(actions, intrinsic_fn)
+                self.env_steps += e
+                # updates
+                if self.replay_ready:
+                    self.update_acc += tc.updates_per_step
+                    while self.update_acc >= 1.0:
+                        self.update_acc -= 1.0
+                        m = self.update_once()
+                        self._accumulate(m)
+                        if self.learner.updates % tc.log_every == 0:
+                            self._log_updates(logger, t0, steps0, upd0)
+                # episodes
+                for st in finished:
+                    self.episodes_done += 1
+                    last_cov, last_ret = st.coverage, st.ret
+                    row: dict[str, float | int] = {
+                        "episode": self.episodes_done,
+                        "env_steps": self.env_steps,
+                        "updates": self.learner.updates,
+                        "coverage": st.coverage,
+                        "return": st.ret,
+                        "length": st.length,
+                        **{f"r_{k}": v for k, v in st.terms.items()},
+                        "intrinsic": st.intrinsic,
+                    }
+                    logger.log("episodes", row)
+                if finished:
+                    dt = max(time.perf_counter() - t0, 1e-9)
+                    bar.n = min(self.episodes_done, target)
+                    bar.set_postfix(
+                        cov=f"{100 * last_cov:.1f}%",
+                        ret=f"{last_ret:.1f}",
+                        sps=f"{(self.env_steps - steps0) / dt:.0f}",
+                        upd=self.learner.updates,
+                    )
+                    bar.refresh()
+                    if self.episodes_done >= self.next_eval:
+                        self._periodic_eval(logger)
+                        while self.next_eval <= self.episodes_done:
+                            self.next_eval += tc.eval_every
+                    if self.episodes_done >= self.next_ckpt or self.episodes_done >= target:
+                        self.save("last.pt")
+                        while self.next_ckpt <= self.episodes_done:
+                            self.next_ckpt += tc.checkpoint_every
+        except NonFiniteLossError as err:
+            self.log(f"stopped: {err}")
+            raise
+        finally:
+            bar.close()
+            logger.flush()
+            logger.close()
+        wall = time.perf_counter() - t0
+        self.log(
+            f"done: {self.episodes_done} episodes, {self.env_steps} transitions, "
+            f"{self.learner.updates} updates in {wall:.1f} s "
+            f"({(self.env_steps - steps0) / max(wall, 1e-9):.0f} transitions/s)"
+        )
+        return {"wall_s": wall}
+
+    def _accumulate(self, m: dict[str, float]) -> None:
+        for k, v in m.items():
+            self._metric_sums[k] = self._metric_sums.get(k, 0.0) + v
+        self._metric_count += 1
+
+    def _log_updates(self, logger: MetricsLogger, t0: float, steps0: int, upd0: int) -> None:
+        n = max(self._metric_count, 1)
+        dt = max(time.perf_counter() - t0, 1e-9)
+        row: dict[str, float | int] = {
+            "update": self.learner.updates,
+            "env_steps": self.env_steps,
+            "episode": self.episodes_done,
+            **{k: v / n for k, v in sorted(self._metric_sums.items())},
+            "env_steps_per_s": (self.env_steps - steps0) / dt,
+            "updates_per_s": (self.learner.updates - upd0) / dt,
+        }
+        logger.log("updates", row)
+        self._metric_sums, self._metric_count = {}, 0
+
+    def _periodic_eval(self, logger: MetricsLogger) -> None:
+        res = _evaluate(
+            self.learner.policy(greedy=True), self.config, self.config.train.eval_episodes
+        )
+        cov = float(res["summary"]["coverage_pct"]["mean"])
+        logger.log(
+            "eval",
+            {
+                "episode": self.episodes_done,
+                "coverage_pct": cov,
+                "return": float(res["summary"]["return"]["mean"]),
+            },
+        )
+        if cov > self.best_eval:
+            self.best_eval = cov
+            self.save("best.pt", with_replay=False)
+            self.log(f"episode {self.episodes_done}: held-out coverage {cov:.2f}% (new best)")
+
+
+def train(
+    config: ExperimentConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    episodes: int | None = None,
+    progress: bool = True,
+    tensorboard: bool = True,
+    final_eval: bool = True,
+) -> dict[str, Any]:
+    """Train `config` in run folder `out_dir` (see the module docstring).
+
+    Args:
+        config: the experiment config.
+        out_dir: run folder (created). A folder that already holds `last.pt` needs `resume`.
+        resume: continue from `out_dir/last.pt` (the config must match it except
+            `train.episodes`, `train.device`, `train.torch_threads`).
+        episodes: overrides `train.episodes` (the total, counted from the run's start).
+        progress: tqdm progress bar.
+        tensorboard: write TensorBoard events.
+        final_eval: evaluate `best.pt` (else the final actors) on `eval.episodes` held-out
+            episodes at the end and write `final_eval.json`.
+
+    Returns:
+        `run_dir`, `episodes`, `env_steps`, `updates`, `best_eval_coverage`, `final_eval`
+        (the evaluate_policy object, or None), `wall_s`, `replay_bytes`.
+
+    Raises:
+        NonFiniteLossError: a loss became NaN/inf (message names it); `last.pt` is the last
+            good state.
+        CheckpointError: `resume` with a missing/corrupt/mismatched checkpoint.
+        FileExistsError: `out_dir` holds a run and `resume` is False.
+    """
+    if episodes is not None:
+        config = config.replace(train=_replace(config.train, episodes=int(episodes)))
+    run_dir = Path(out_dir)
+    last = run_dir / "last.pt"
+    if not resume and last.exists():
+        raise FileExistsError(f"{run_dir} already holds a run (last.pt); use resume or a new --out")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    trainer = Trainer(config, run_dir, progress=progress, tensorboard=tensorboard)
+    if resume:
+        trainer.restore(last)
+        trainer.log(
+            f"resumed from {last} at episode {trainer.episodes_done}, "
+            f"{trainer.learner.updates} updates"
+            + ("" if trainer.storage.steps_added else " (replay not saved: refilling)")
+        )
+    save_experiment_config(config, run_dir / "config.yaml")
+    out = trainer.run()
+    plot_training_curves(run_dir)
+    final = None
+    if final_eval:
+        from covermarl.experiment.checkpoint import load_policy
+
+        best = run_dir / "best.pt"
+        policy = load_policy(best)[0] if best.exists() else trainer.learner.policy(greedy=True)
+        final = _evaluate(policy, config, config.eval.episodes)
+        _write_json(run_dir / "final_eval.json", final)
+        cov = final["summary"]["coverage_pct"]["mean"]
+        trainer.log(f"final held-out evaluation ({config.eval.episodes} episodes): {cov:.2f}%")
+    return {
+        "run_dir": str(run_dir),
+        "episodes": trainer.episodes_done,
+        "env_steps": trainer.env_steps,
+        "updates": trainer.learner.updates,
+        "best_eval_coverage": None if trainer.best_eval == -math.inf else trainer.best_eval,
+        "final_eval": final,
+        "wall_s": out["wall_s"],
+        "replay_bytes": trainer.storage.nbytes,
+    }
+
+
+def _replace(section: Any, **changes: Any) -> Any:
+    import dataclasses
+
+    return dataclasses.replace(section, **changes)
+
+
+# ---------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """`covermarl train` options."""
+    parser.add_argument("--config", help="experiment YAML (default: DIR/config.yaml on --resume)")
+    parser.add_argument("--episodes", type=int, help="override train.episodes")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a config value, e.g. --set algo.share_parameters=true (repeatable)",
+    )  # fmt: skip
+    parser.add_argument("--out", help="run folder (default runs/<config name>)")
+    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from last.pt")
+    parser.add_argument("--device", choices=("cpu", "cuda"), help="override train.device")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of `covermarl train`."""
+    overrides = list(args.overrides)
+    if args.device:
+        overrides.append(f"train.device={args.device}")
+    if args.resume:
+        out = Path(args.resume)
+        cfg_path = args.config or out / "config.yaml"
+    else:
+        if not args.config:
+            print("covermarl train: --config is required (or --resume DIR)")
+            return 2
+        cfg_path = args.config
+        out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+    try:
+        config = load_experiment_config(cfg_path, overrides)
+        summary = train(
+            config,
+            out,
+            resume=bool(args.resume),
+            episodes=args.episodes,
+            progress=not args.no_progress,
+            final_eval=not args.no_final_eval,
+        )
+    except (ConfigError, CheckpointError, FileExistsError, NonFiniteLossError) as err:
+        print(f"covermarl train: {type(err).__name__}: {err}")
+        return 1
+    brief = {k: v for k, v in summary.items() if k != "final_eval"}
+    if summary["final_eval"] is not None:
+        brief["final_coverage_pct"] = summary["final_eval"]["summary"]["coverage_pct"]["mean"]
+    print(json.dumps(brief, indent=2, default=float))
+    return 0
