@@ -18,7 +18,7 @@ Engines (existing ones, no scheduler of our own):
   optional extra (`pip install covermarl[ray]`) imported only here.
 
 Resumable: a trial whose `result.json` exists (written atomically, last) is skipped; a trial
-interrupted mid-training resumes from its run folder's last checkpoint (`train_trial` passes
+interrupted mid-training resumes from its run folder's `last.pt` (`train_trial` passes
 `resume=True` when there is one). A trial that raises writes `error.txt` (error + traceback) in
 its run folder and the sweep records it; the other trials go on. The sweep folder collects
 `trials.json` (every trial's record and held-out summary), `aggregate.md` and `aggregate.csv`
@@ -371,37 +371,38 @@ def _run_ray(
 
 
 def last_checkpoint(run_dir: str | Path) -> Path | None:
-    """The `last` checkpoint of a run folder if training wrote one, else None."""
-    run = Path(run_dir)
-    for cand in sorted(run.glob("last*")) + sorted(run.glob("checkpoints/last*")):
-        if cand.exists():
-            return cand
-    return None
+    """The run folder's `last.pt` (training's resumable checkpoint) if it exists, else None."""
+    path = Path(run_dir) / "last.pt"
+    return path if path.is_file() else None
 
 
 def train_trial(
-    config_path: str, seed: int, run_dir: str, overrides: tuple[str, ...]
+    config_path: str,
+    seed: int,
+    run_dir: str,
+    overrides: tuple[str, ...],
+    final_eval: bool = True,
 ) -> dict[str, Any]:
-    """Train `config_path` with `train.seed = seed` in `run_dir`; resume from its checkpoint.
+    """Train `config_path` with `train.seed = seed` in `run_dir`; resume from its `last.pt`.
 
-    Returns run_dir, episodes, best_eval_coverage, wall_s, resumed and `summary` (the final
-    held-out evaluation's summary); the full final evaluation goes to `final_eval.json`.
+    Returns run_dir, episodes, best_eval_coverage, wall_s, resumed and `summary`: the summary
+    of training's final held-out evaluation (`eval` section of the config; without the
+    per-step coverage curve), empty when `final_eval` is False.
     """
     from covermarl.experiment.config import load_experiment_config
     from covermarl.experiment.train import train
 
     config = load_experiment_config(config_path, [*overrides, f"train.seed={seed}"])
     resume = last_checkpoint(run_dir) is not None
-    summary = train(config, run_dir, resume=resume, progress=False)
-    final_eval = summary.get("final_eval") or {}
-    write_json_atomic(Path(run_dir) / "final_eval.json", final_eval)
+    summary = train(config, run_dir, resume=resume, progress=False, final_eval=final_eval)
+    final = summary.get("final_eval") or {}
     return {
         "run_dir": str(summary.get("run_dir", run_dir)),
         "episodes": summary.get("episodes"),
         "best_eval_coverage": summary.get("best_eval_coverage"),
         "wall_s": summary.get("wall_s"),
         "resumed": resume,
-        "summary": final_eval.get("summary", {}),
+        "summary": {k: v for k, v in final.get("summary", {}).items() if k != "coverage_curve"},
     }
 
 

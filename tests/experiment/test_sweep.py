@@ -197,3 +197,87 @@ def test_ray_sweep_on_a_local_instance(tmp_path: Path) -> None:
     finally:
         ray.shutdown()
         ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+
+
+TINY_PIL = """
+env: {height: 6, width: 6, n_static_obstacles: 3, n_agents: 2, max_steps: 16,
+      observation: pil, window: 3}
+model: {actor: mlp, critic: mlp, actor_hidden: [16, 16], critic_hidden: [16, 16, 16]}
+replay: {capacity: 256, batch_size: 8}
+train: {episodes: 4, num_envs: 2, warmup_steps: 16, eval_every: 2, eval_episodes: 1,
+        checkpoint_every: 2}
+eval: {episodes: 2}
+"""
+
+
+def _tiny_real_configs(tmp_path: Path) -> list[str]:
+    """Two tiny PIL configs that differ in the window (3 and 5)."""
+    paths = []
+    for name, window in (("tiny_pil", 3), ("tiny_pil_w5", 5)):
+        p = tmp_path / f"{name}.yaml"
+        p.write_text(TINY_PIL.replace("window: 3", f"window: {window}"))
+        paths.append(str(p))
+    return paths
+
+
+def test_local_sweep_with_real_training(tmp_path: Path) -> None:
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from covermarl.experiment.config import load_experiment_config
+    from covermarl.experiment.train import train
+
+    cfgs = _tiny_real_configs(tmp_path)
+    out = tmp_path / "sweep"
+    # an "interrupted" trial: 2 of its 4 episodes done, last.pt written, no result.json
+    half = load_experiment_config(cfgs[0], ["train.seed=1"])
+    train(half, out / "tiny_pil" / "seed_1", episodes=2, progress=False, final_eval=False)
+    assert (out / "tiny_pil" / "seed_1" / "last.pt").is_file()
+
+    res = run_sweep(cfgs, [0, 1], out, workers=2, progress=False)
+    assert res.ok and res.count("done") == 4
+    for cfg in ("tiny_pil", "tiny_pil_w5"):
+        for seed in (0, 1):
+            result = res.record(cfg, seed)["result"]
+            assert result["episodes"] == 4
+            assert result["resumed"] == (cfg == "tiny_pil" and seed == 1)
+            cov = result["summary"]["coverage_pct"]
+            assert cov["n"] == 2 and 0.0 < cov["mean"] <= 100.0
+            assert (out / cfg / f"seed_{seed}" / "best.pt").is_file()
+    rows = {r.config: r for r in res.rows}
+    pil = rows["tiny_pil"].stats["coverage_pct"]
+    seed_means = [
+        res.record("tiny_pil", s)["result"]["summary"]["coverage_pct"]["mean"] for s in (0, 1)
+    ]
+    assert pil.n == 2 and pil.mean == pytest.approx(sum(seed_means) / 2)
+    again = run_sweep(cfgs, [0, 1], out, workers=2, progress=False)
+    assert again.count("cached") == 4
+
+
+def test_sweep_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from covermarl.cli import main
+
+    cfg = _tiny_real_configs(tmp_path)[0]
+    out = tmp_path / "cli"
+    code = main(
+        [
+            "sweep",
+            "--configs",
+            cfg,
+            "--seeds",
+            "3",
+            "--out",
+            str(out),
+            "--episodes",
+            "2",
+            "--set",
+            "train.eval_every=0",
+            "--workers",
+            "1",
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    result = json.loads((out / "tiny_pil" / "seed_3" / "result.json").read_text())
+    assert result["episodes"] == 2
+    assert "| tiny_pil | 1 |" in capsys.readouterr().out
+    assert main(["sweep", "--configs", cfg, "--seeds", "x", "--out", str(out)]) == 2
