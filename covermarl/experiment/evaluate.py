@@ -338,8 +338,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
     src.add_argument("--preset", metavar="NAME", help="a preset of configs/, e.g. paper-10x10")
-    parser.add_argument("--episodes", type=int, default=100, help="held-out episodes")
-    parser.add_argument("--seed", type=int, default=0, help="base seed of the eval stream")
+    parser.add_argument(
+        "--episodes", type=int, default=100, help="held-out episodes (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--seed", type=int, default=0, help="base seed of the eval stream (default: %(default)s)"
+    )
     parser.add_argument("--json", metavar="OUT", help="write the report(s) as JSON")
     parser.add_argument("--plots", metavar="DIR", help="write heatmaps, curves and bars")
     parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
@@ -376,8 +380,8 @@ def format_table(reports: Sequence[dict[str, Any]]) -> str:
     cols = [
         ("coverage %", "coverage_pct", 1),
         ("cov % @T/2", "coverage_pct_half", 1),
-        ("steps→95%", "steps_to_95", 1),
-        ("steps→100%", "steps_to_100", 1),
+        ("steps to 95%", "steps_to_95", 1),
+        ("steps to 100%", "steps_to_100", 1),
         ("bound", "lower_bound_steps", 1),
         ("overlap", "overlap_ratio", 3),
         ("collisions", "collisions", 2),

@@ -50,9 +50,9 @@ def check_compatible(trained: EnvConfig, target: EnvConfig, where: str = "checkp
 def resolve_policy(spec: str, env_config: EnvConfig, seed: int = 0, device: str = "cpu") -> Policy:
     """A planner by name (seeded with `seed`) or a checkpoint path as a greedy policy.
 
-    Raises `PolicySpecError` when `spec` is neither a planner nor an existing path, and
-    `IncompatiblePolicyError` when the checkpoint's env config differs from `env_config` in
-    `COMPATIBILITY_FIELDS`.
+    Raises `PolicySpecError` when `spec` is neither a planner nor an existing path or the
+    checkpoint cannot be loaded, and `IncompatiblePolicyError` when the checkpoint's env
+    config differs from `env_config` in `COMPATIBILITY_FIELDS`.
     """
     names = planner_names()
     if spec in names:
@@ -67,6 +67,10 @@ def resolve_policy(spec: str, env_config: EnvConfig, seed: int = 0, device: str 
         )
     # imported here: the checkpoint module loads torch
     checkpoint = importlib.import_module("covermarl.experiment.checkpoint")
-    policy, trained = checkpoint.load_policy(path, device=device)
+    unreadable = getattr(checkpoint, "CheckpointError", ())  # its error type, when defined
+    try:
+        policy, trained = checkpoint.load_policy(path, device=device)
+    except unreadable as err:
+        raise PolicySpecError(f"cannot load checkpoint {spec}: {err}") from err
     check_compatible(trained, env_config, where=f"checkpoint {spec}")
     return policy

@@ -222,6 +222,17 @@ def test_resolve_policy_checks_checkpoint_compatibility(tmp_path, monkeypatch):
     with pytest.raises(P.PolicySpecError, match="neither a planner"):
         P.resolve_policy(str(tmp_path / "missing"), TINY)
 
+    class CheckpointError(RuntimeError):
+        pass
+
+    def unreadable(path, device="cpu"):
+        raise CheckpointError("foreign file")
+
+    fake.CheckpointError = CheckpointError  # type: ignore[attr-defined]
+    fake.load_policy = unreadable  # type: ignore[attr-defined]
+    with pytest.raises(P.PolicySpecError, match=r"cannot load checkpoint .*foreign file"):
+        P.resolve_policy(str(ckpt), TINY)
+
 
 def test_planners_evaluate_when_available():
     planners = pytest.importorskip("covermarl.planners")
