@@ -1,1 +1,54 @@
-"""covermarl.planners."""
+"""Classical coverage planners behind the `covermarl.policy.Policy` interface.
+
+| name | module | knowledge |
+| --- | --- | --- |
+| `random` | `random.py` | the action mask only |
+| `greedy` | `greedy.py` | full map, visits, agent and dynamic-obstacle cells (centralized) |
+| `frontier` | `frontier.py` | cells sensed by any agent so far + shared visits (cooperative) |
+| `darp` | `darp.py` + `stc.py` | full static map and starts; DARP regions, STC paths |
+
+Every planner keeps per-env state, resets it where `obs.first` is True, and only returns
+actions its mask allows. `make_planner(name, env_config, seed)` builds one by name.
+"""
+
+from __future__ import annotations
+
+from covermarl.env.config import EnvConfig
+from covermarl.planners.darp import DarpPlanner, darp_regions, makespan_lower_bound
+from covermarl.planners.frontier import FrontierPlanner
+from covermarl.planners.greedy import GreedyPlanner
+from covermarl.planners.random import RandomPlanner
+from covermarl.planners.stc import stc_path
+from covermarl.policy import Policy
+
+PLANNERS = ("random", "greedy", "frontier", "darp")
+"""Names `make_planner` accepts."""
+
+_CLASSES: dict[str, type] = {
+    "random": RandomPlanner,
+    "greedy": GreedyPlanner,
+    "frontier": FrontierPlanner,
+    "darp": DarpPlanner,
+}
+
+
+def make_planner(name: str, env_config: EnvConfig, seed: int = 0) -> Policy:
+    """The planner called `name` (one of `PLANNERS`) for envs of `env_config`; `seed` seeds
+    its random choices. Unknown names raise ValueError listing the planners."""
+    if name not in _CLASSES:
+        raise ValueError(f"unknown planner {name!r}; planners: {', '.join(PLANNERS)}")
+    planner: Policy = _CLASSES[name](env_config, seed=seed)
+    return planner
+
+
+__all__ = [
+    "PLANNERS",
+    "DarpPlanner",
+    "FrontierPlanner",
+    "GreedyPlanner",
+    "RandomPlanner",
+    "darp_regions",
+    "make_planner",
+    "makespan_lower_bound",
+    "stc_path",
+]

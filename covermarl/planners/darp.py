@@ -1,0 +1,260 @@
+"""DARP area division (Kapoutsis et al. 2017) + Spanning Tree Coverage per region.
+
+Knowledge: the full static map (`world.static`) and the agents' start cells, read once when an
+episode starts (`obs.first`); while following its path an agent also reads the shared
+visitation map (`world.visits`, to skip cells already covered), the other agents' cells and the
+dynamic obstacles' current cells (to step around them). Regions are not re-divided when a
+battery runs out: that agent's remaining cells stay uncovered (plain DARP has no re-planning).
+
+**Division** (`darp_regions`): each free cell goes to the agent minimising E_i(x) + b_i, where
+E_i is the BFS distance from agent i's start on the static map and b_i a per-agent bias. The
+biases are updated for a fixed budget of iterations, b_i += eta_t (|A_i| - F/k) with a
+decaying step eta_t, so over-full regions shrink (DARP's m_i update, in additive form). Each
+iteration runs DARP's connectivity correction: the part of a region not connected to its start
+cell is handed cell by cell to the smallest adjacent region (geodesic additive-weighted
+regions are already connected apart from ties, so this rarely fires). The most balanced
+division seen (smallest largest region) is then refined by moving single boundary cells from a
+region to an adjacent one at least 2 cells smaller whenever the donor stays connected. The
+result partitions the free cells into k connected regions, each holding its agent's start.
+Everything is deterministic.
+
+**Paths** (`covermarl.planners.stc.stc_path`): an STC path per region from the agent's start,
+with the documented fallback for partially blocked coarse cells and odd dimensions.
+
+**Execution**: each agent's target is the first cell of its path not covered yet; it steps
+there along a BFS shortest path (one cell when it is the next path cell), waiting for or
+detouring around dynamic obstacles and other agents as in `covermarl.planners.greedy`. An
+agent whose path is done NoOps (giving room to dynamic obstacles).
+
+Makespan lower bound for any planner: ceil((F - k) / k) steps for F free cells (the k start
+cells are covered at reset and each step covers at most k cells).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from covermarl.env.config import EnvConfig
+from covermarl.env.types import Observation, World
+from covermarl.planners._grid import (
+    UNREACHABLE,
+    BatchPlanner,
+    DistanceCache,
+    agent_cells,
+    distances_from,
+    dynamic_cells,
+    plan_moves,
+)
+from covermarl.planners.stc import Cell, stc_path
+
+_NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
+
+
+def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
+    """ceil((free_cells - k) / k): steps any team of k needs to cover every free cell."""
+    if n_agents < 1:
+        raise ValueError(f"n_agents must be >= 1, got {n_agents}")
+    return max(0, math.ceil((free_cells - n_agents) / n_agents))
+
+
+def _hand_over_orphans(assign: np.ndarray, free: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Connectivity correction: cells of a region not 4-connected to its start (H,W) become
+    unassigned and are then given, layer by layer, to the smallest adjacent region."""
+    k = len(starts)
+    out = np.full(assign.shape, -1, dtype=np.int64)
+    for i in range(k):
+        labels, _ = ndimage.label(assign == i, structure=_NEIGHBOURS_4)
+        out[labels == labels[tuple(starts[i])]] = i
+    orphan = free & (out < 0)
+    h, w = assign.shape
+    while orphan.any():
+        sizes = np.bincount(out[out >= 0], minlength=k)
+        changed = False
+        for r, c in np.argwhere(orphan).tolist():
+            best = -1
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and out[rr, cc] >= 0:
+                    j = int(out[rr, cc])
+                    if best < 0 or (sizes[j], j) < (sizes[best], best):
+                        best = j
+            if best >= 0:
+                out[r, c] = best
+                sizes[best] += 1
+                changed = True
+        if not changed:
+            raise ValueError("free cells are not connected to any agent's start")
+        orphan = free & (out < 0)
+    return out
+
+
+def _neighbour_labels(out: np.ndarray) -> list[np.ndarray]:
+    """The region label of each cell's up/down/left/right neighbour (H,W) each, -1 off grid."""
+    h, w = out.shape
+    pad = np.full((h + 2, w + 2), -1, dtype=np.int64)
+    pad[1:-1, 1:-1] = out
+    return [pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]]
+
+
+def _refine(out: np.ndarray, dist: np.ndarray, starts: np.ndarray, max_moves: int) -> np.ndarray:
+    """Move single boundary cells from a region to an adjacent region at least 2 cells smaller
+    while the donor stays connected (each move lowers the sum of squared sizes)."""
+    k = len(starts)
+    w = out.shape[1]
+    is_start = np.zeros(out.size, dtype=bool)
+    is_start[starts[:, 0] * w + starts[:, 1]] = True
+    for _ in range(max_moves):
+        sizes = np.bincount(out[out >= 0], minlength=k)
+        moved = False
+        flat = out.ravel()
+        for donor in np.argsort(-sizes, kind="stable"):
+            takes = sizes <= sizes[donor] - 2  # (k,) regions that may receive
+            if not takes.any():
+                continue
+            cand: list[tuple[int, int, int]] = []  # (cost, cell, receiver)
+            for nb in _neighbour_labels(out):
+                nbf = nb.ravel()
+                cells = np.flatnonzero(
+                    (flat == donor) & (nbf >= 0) & takes[np.maximum(nbf, 0)] & ~is_start
+                )
+                recv = nbf[cells]
+                # prefer cells far from the donor's start and near the receiver's
+                cost = dist[recv, cells] - dist[donor, cells]
+                cand.extend(zip(cost.tolist(), cells.tolist(), recv.tolist(), strict=True))
+            for _, cell, j in sorted(set(cand)):
+                rest = out == donor
+                rest.ravel()[cell] = False
+                if ndimage.label(rest, structure=_NEIGHBOURS_4)[1] == 1:
+                    out.ravel()[cell] = j
+                    moved = True
+                    break
+            if moved:
+                break
+        if not moved:
+            break
+    return out
+
+
+def darp_regions(
+    static: np.ndarray, starts: np.ndarray, iterations: int = 100, refine_moves: int = 400
+) -> np.ndarray:
+    """DARP division of the free cells of `static` (H,W) bool among agents at `starts` (k,2)
+    (row, col). Returns (H,W) int64: the agent index of each free cell, -1 on obstacles.
+    Deterministic; see the module docstring for the method."""
+    static = np.asarray(static, dtype=bool)
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
+    h, w = static.shape
+    k = len(starts)
+    free = ~static
+    if k < 1:
+        raise ValueError("darp_regions needs at least one agent")
+    if static[starts[:, 0], starts[:, 1]].any():
+        raise ValueError("an agent start lies on a static obstacle")
+    if len({(int(r), int(c)) for r, c in starts}) != k:
+        raise ValueError(f"agent starts are not distinct: {starts.tolist()}")
+    start_flat = starts[:, 0] * w + starts[:, 1]
+    dist = distances_from(free, start_flat)  # (k,N)
+    reach = (dist < UNREACHABLE).any(0) & free.ravel()
+    if reach.sum() != free.sum():
+        raise ValueError("some free cells cannot be reached from any agent's start")
+    n_free = int(free.sum())
+    fair = n_free / k
+    base = dist.astype(np.float64)
+    base[:, ~free.ravel()] = np.inf
+    bias = np.zeros(k)
+    best: np.ndarray | None = None
+    best_key = (np.inf, np.inf)
+    for it in range(iterations):
+        assign = np.argmin(base + bias[:, None], axis=0).reshape(h, w)  # ties: lowest index
+        assign[starts[:, 0], starts[:, 1]] = np.arange(k)
+        assign[static] = -1
+        out = _hand_over_orphans(assign, free, starts)
+        sizes = np.bincount(out[out >= 0], minlength=k)
+        key = (float(sizes.max()), float(np.abs(sizes - fair).sum()))
+        if key < best_key:
+            best, best_key = out, key
+        if sizes.max() <= math.ceil(fair):
+            break
+        bias += 0.5 * 0.97**it * (sizes - fair) / max(1.0, math.sqrt(fair))
+    assert best is not None
+    return _refine(best.copy(), dist, starts, refine_moves)
+
+
+class DarpPlanner(BatchPlanner):
+    """DARP division + STC path per agent, computed when an episode starts (see the module
+    docstring). `regions(e)` and `paths(e)` expose the plan of env e."""
+
+    name = "darp"
+
+    def __init__(self, env_config: EnvConfig, seed: int = 0, iterations: int = 100) -> None:
+        super().__init__(env_config, seed)
+        if iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        self.iterations = int(iterations)
+        self._caches: list[DistanceCache] = []
+        self._regions: list[np.ndarray] = []
+        self._paths: list[list[list[Cell]]] = []
+        self._flat: list[list[np.ndarray]] = []  # paths as flat cells
+        self._ptr = np.zeros((0, env_config.n_agents), dtype=np.int64)
+        self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
+
+    def _resize(self, num_envs: int) -> None:
+        super()._resize(num_envs)
+        k, h, w = self.config.n_agents, self.config.height, self.config.width
+        self._caches = [DistanceCache() for _ in range(num_envs)]
+        self._regions = [np.full((h, w), -1, dtype=np.int64) for _ in range(num_envs)]
+        self._paths = [[[] for _ in range(k)] for _ in range(num_envs)]
+        self._flat = [[np.zeros(0, dtype=np.int64) for _ in range(k)] for _ in range(num_envs)]
+        self._ptr = np.zeros((num_envs, k), dtype=np.int64)
+        self._stuck = np.zeros((num_envs, k), dtype=np.int64)
+
+    def _reset_env(self, e: int, obs: Observation, world: World) -> None:
+        static, starts = world.static[e], world.agent_pos[e]
+        regions = darp_regions(static, starts, iterations=self.iterations)
+        w = static.shape[1]
+        self._regions[e] = regions
+        self._paths[e] = [
+            stc_path(regions == i, (int(r), int(c))) for i, (r, c) in enumerate(starts)
+        ]
+        self._flat[e] = [
+            np.array([r * w + c for r, c in p], dtype=np.int64) for p in self._paths[e]
+        ]
+        self._ptr[e] = 0
+        self._stuck[e] = 0
+
+    def regions(self, e: int) -> np.ndarray:
+        """(H,W) int64 copy of env e's division: agent index per free cell, -1 on obstacles."""
+        self._check_env(e)
+        return self._regions[e].copy()
+
+    def paths(self, e: int) -> list[list[Cell]]:
+        """Env e's STC paths: one list of (row, col) per agent, starting at its start cell."""
+        self._check_env(e)
+        return [list(p) for p in self._paths[e]]
+
+    def _check_env(self, e: int) -> None:
+        if not 0 <= e < self.num_envs:
+            raise IndexError(f"env {e} out of range: the planner has seen {self.num_envs} envs")
+
+    def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
+        passable = ~world.static[e]
+        dead = ~world.alive[e]
+        passable[world.agent_pos[e, dead, 0], world.agent_pos[e, dead, 1]] = False
+        dist = self._caches[e].get(passable)
+        visits = world.visits[e].ravel()
+        k = self.config.n_agents
+        targets = np.full(k, -1, dtype=np.int64)
+        for i in range(k):
+            path, p = self._flat[e][i], int(self._ptr[e, i])
+            while p < len(path) and visits[path[p]] > 0:
+                p += 1
+            self._ptr[e, i] = p
+            if p < len(path) and world.alive[e, i]:
+                targets[i] = path[p]
+        return plan_moves(
+            dist, self.neighbours, passable, agent_cells(world, e), targets, obs.mask[e],
+            dynamic_cells(world, e), visits, self._stuck[e], self.rng,
+        )  # fmt: skip

@@ -1,0 +1,229 @@
+"""Spanning Tree Coverage (Gabriely & Rimon 2001) of one region on the 2x2 coarse grid.
+
+The grid is split into 2x2 coarse cells (the last coarse row/column hangs off the grid when H
+or W is odd). A minimum spanning tree joins the coarse cells that hold at least one cell of the
+region, and the path circumnavigates the tree on the fine grid (each fine cell of a tree coarse
+cell once, the tree kept on one side), which is the classic STC cycle.
+
+**Fallback for partial coarse cells** (blocked sub-cells, cells of other regions, sub-cells off
+an odd-sized grid): the circumnavigation simply skips sub-cells outside the region, and any two
+consecutive kept cells that are not 4-neighbours are joined by a BFS shortest path *inside the
+region* (the region is connected, so such a path exists). Tree edges are weighted 1 + the
+number of missing sub-cells at the crossing, so the tree prefers clean crossings and the
+repairs stay short. Every region cell belongs to some tree coarse cell, so the path visits
+every cell of the region, and consecutive path cells are 4-neighbours by construction. The
+cycle is opened at the agent's start cell, in whichever direction gives the shorter path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, sparse
+from scipy.sparse import csgraph
+
+from covermarl.planners._grid import bfs_path, distances_from
+
+Cell = tuple[int, int]
+
+
+def _coarse_tree(present: np.ndarray, region_pad: np.ndarray) -> list[tuple[int, int]]:
+    """Edges (a, b) of a minimum spanning tree over the coarse cells `present` (H2,W2) bool,
+    as flat coarse indices; `region_pad` (2*H2, 2*W2) bool weighs each crossing."""
+    h2, w2 = present.shape
+    src: list[int] = []
+    dst: list[int] = []
+    wt: list[float] = []
+    for i in range(h2):
+        for j in range(w2):
+            if not present[i, j]:
+                continue
+            r, c = 2 * i, 2 * j
+            if j + 1 < w2 and present[i, j + 1]:
+                crossing = region_pad[r : r + 2, c + 1 : c + 3]  # A.TR, A.BR, B.TL, B.BL
+                src.append(i * w2 + j)
+                dst.append(i * w2 + j + 1)
+                wt.append(1.0 + float((~crossing).sum()))
+            if i + 1 < h2 and present[i + 1, j]:
+                crossing = region_pad[r + 1 : r + 3, c : c + 2]  # A.BL, A.BR, B.TL, B.TR
+                src.append(i * w2 + j)
+                dst.append((i + 1) * w2 + j)
+                wt.append(1.0 + float((~crossing).sum()))
+    n = h2 * w2
+    graph = sparse.csr_matrix((wt, (src, dst)), shape=(n, n))
+    tree = csgraph.minimum_spanning_tree(graph).tocoo()
+    return [(int(a), int(b)) for a, b in zip(tree.row, tree.col, strict=True)]
+
+
+def stc_cycle(region: np.ndarray) -> list[Cell]:
+    """The STC circumnavigation of `region` (H,W) bool, as a closed cycle of sub-cells of the
+    padded (2*ceil(H/2), 2*ceil(W/2)) grid (first cell not repeated at the end). Sub-cells
+    outside the region are included; `stc_path` filters and repairs them."""
+    h, w = region.shape
+    h2, w2 = (h + 1) // 2, (w + 1) // 2
+    pad = np.zeros((2 * h2, 2 * w2), dtype=bool)
+    pad[:h, :w] = region
+    present = np.asarray(pad.reshape(h2, 2, w2, 2).any(axis=(1, 3)))
+    if not present.any():
+        raise ValueError("region has no cells")
+    wp = 2 * w2
+
+    def sub(i: int, j: int, dr: int, dc: int) -> int:
+        return (2 * i + dr) * wp + 2 * j + dc
+
+    # each coarse cell starts as a loop of its 4 sub-cells; a tree edge replaces the two
+    # facing sides of its cells by two crossing edges, which keeps every degree at 2
+    edges: set[tuple[int, int]] = set()
+
+    def key(a: int, b: int) -> tuple[int, int]:
+        return (a, b) if a < b else (b, a)
+
+    for i, j in zip(*np.nonzero(present), strict=True):
+        i, j = int(i), int(j)
+        tl, tr, bl, br = sub(i, j, 0, 0), sub(i, j, 0, 1), sub(i, j, 1, 0), sub(i, j, 1, 1)
+        edges.update({key(tl, tr), key(tr, br), key(br, bl), key(bl, tl)})
+    for a, b in _coarse_tree(present, pad):
+        (ia, ja), (ib, jb) = divmod(min(a, b), w2), divmod(max(a, b), w2)
+        if ia == ib:  # horizontal: A left of B
+            edges.discard(key(sub(ia, ja, 0, 1), sub(ia, ja, 1, 1)))
+            edges.discard(key(sub(ib, jb, 0, 0), sub(ib, jb, 1, 0)))
+            edges.add(key(sub(ia, ja, 0, 1), sub(ib, jb, 0, 0)))
+            edges.add(key(sub(ia, ja, 1, 1), sub(ib, jb, 1, 0)))
+        else:  # vertical: A above B
+            edges.discard(key(sub(ia, ja, 1, 0), sub(ia, ja, 1, 1)))
+            edges.discard(key(sub(ib, jb, 0, 0), sub(ib, jb, 0, 1)))
+            edges.add(key(sub(ia, ja, 1, 0), sub(ib, jb, 0, 0)))
+            edges.add(key(sub(ia, ja, 1, 1), sub(ib, jb, 0, 1)))
+    adj: dict[int, list[int]] = {}
+    for a, b in edges:
+        adj.setdefault(a, []).append(b)
+        adj.setdefault(b, []).append(a)
+    first = min(adj)
+    cycle = [first]
+    prev, cur = first, min(adj[first])
+    while cur != first:
+        cycle.append(cur)
+        a, b = adj[cur]
+        prev, cur = cur, (b if a == prev else a)
+    if len(cycle) != len(adj):
+        raise AssertionError("STC construction did not give a single cycle")
+    return [divmod(c, wp) for c in cycle]
+
+
+def _order_cost(order: np.ndarray, d: np.ndarray) -> int:
+    """Steps to visit `order` (n,) (indices into d) in turn: the sum of hop distances."""
+    return int(d[order[:-1], order[1:]].sum())
+
+
+def _two_opt(order: np.ndarray, d: np.ndarray) -> bool:
+    """Apply the best segment reversal of the open path `order` (first cell fixed) if it
+    shortens it; returns whether it did."""
+    n = len(order)
+    if n < 3:
+        return False
+    p = d[np.ix_(order, order)]  # (n,n) distances in visiting order
+    edge = np.append(p[np.arange(n - 1), np.arange(1, n)], 0)  # edge[j] = d(a_j, a_j+1)
+    nxt = np.zeros((n - 1, n), dtype=np.int64)  # d(a_i+1, a_j+1), 0 when j is the end
+    nxt[:, : n - 1] = p[1:, 1:]
+    # reversing a[i+1..j]: edges (i,i+1), (j,j+1) become (i,j), (i+1,j+1)
+    delta = p[: n - 1, :] + nxt - edge[: n - 1, None] - edge[None, :]
+    delta[np.tril_indices(n - 1, 0, n)] = 0  # j > i only
+    i, j = divmod(int(np.argmin(delta)), n)
+    if delta[i, j] >= 0:
+        return False
+    order[i + 1 : j + 1] = order[i + 1 : j + 1][::-1].copy()
+    return True
+
+
+def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3) -> bool:
+    """Apply the best move of a segment of 1..max_len cells (either way round) to another
+    place in the open path `order` (first cell fixed) if it shortens it."""
+    n = len(order)
+    p = d[np.ix_(order, order)]
+    jj = np.arange(n)
+    edge = np.zeros(n, dtype=np.int64)  # edge[j] = d(a_j, a_j+1), 0 at the end
+    edge[: n - 1] = p[jj[:-1], jj[1:]]
+    best = (0, -1, -1, -1, False)  # (delta, i, length, j, reversed)
+    for length in range(1, min(max_len, n - 1) + 1):
+        i = np.arange(1, n - length + 1)  # segment a[i..end], never the fixed first cell
+        end = i + length - 1
+        after = np.minimum(end + 1, n - 1)
+        has_after = end + 1 < n
+        saved = p[i - 1, i] + np.where(has_after, p[end, after] - p[i - 1, after], 0)  # (S,)
+
+        def insertion(first: np.ndarray, last: np.ndarray) -> np.ndarray:
+            # (S,n): cost of putting the segment (first..last) between a_j and a_j+1
+            follow = np.zeros((len(first), n), dtype=np.int64)
+            follow[:, : n - 1] = p[last][:, 1:] - edge[None, : n - 1]
+            return p[first] + follow
+
+        ok = (jj[None, :] < (i - 1)[:, None]) | (jj[None, :] > end[:, None])
+        for rev, add in ((False, insertion(i, end)), (True, insertion(end, i))):
+            delta = np.where(ok, add - saved[:, None], 0)
+            s_, j = divmod(int(np.argmin(delta)), n)
+            if delta[s_, j] < best[0]:
+                best = (int(delta[s_, j]), int(i[s_]), length, j, rev)
+    gain, i0, length, j, rev = best
+    if gain >= 0:
+        return False
+    seg = order[i0 : i0 + length].copy()
+    if rev:
+        seg = seg[::-1]
+    rest = np.concatenate([order[:i0], order[i0 + length :]])
+    at = j + 1 if j < i0 else j + 1 - length  # position in `rest` after a_j
+    order[:] = np.concatenate([rest[:at], seg, rest[at:]])
+    return True
+
+
+def improve_order(order: np.ndarray, d: np.ndarray, max_rounds: int = 500) -> np.ndarray:
+    """Shorten an open visiting order (n,) of indices into the distance matrix d (n',n'),
+    first element fixed, by best-improvement 2-opt and Or-opt moves until neither helps or
+    `max_rounds` moves were made. Deterministic; returns a new array."""
+    out = np.array(order, dtype=np.int64)
+    for _ in range(max_rounds):
+        if not (_two_opt(out, d) or _or_opt(out, d)):
+            break
+    return out
+
+
+def _repair(cells: list[Cell], region: np.ndarray) -> list[Cell]:
+    """Join consecutive cells that are not 4-neighbours by BFS paths inside `region`."""
+    w = region.shape[1]
+    allowed = region.ravel()
+    out = [cells[0]]
+    for nxt in cells[1:]:
+        r, c = out[-1]
+        if abs(nxt[0] - r) + abs(nxt[1] - c) == 1:
+            out.append(nxt)
+            continue
+        hop = bfs_path(allowed, r * w + c, nxt[0] * w + nxt[1], w)
+        out.extend(divmod(x, w) for x in hop[1:])
+    return out
+
+
+def stc_path(region: np.ndarray, start: Cell, improve: bool = True) -> list[Cell]:
+    """Coverage path of `region` (H,W) bool (one 4-connected region) from `start` (a region
+    cell): a list of (row, col), every region cell at least once, consecutive cells
+    4-neighbours, starting at `start`. improve: shorten the visiting order by 2-opt/Or-opt
+    (see the module docstring for the method)."""
+    region = np.asarray(region, dtype=bool)
+    start = (int(start[0]), int(start[1]))
+    h, w = region.shape
+    if not (0 <= start[0] < h and 0 <= start[1] < w) or not region[start]:
+        raise ValueError(f"start {start} is not a cell of the region")
+    if ndimage.label(region)[1] != 1:
+        raise ValueError("region is not one 4-connected set of cells")
+    kept = [c for c in stc_cycle(region) if c[0] < h and c[1] < w and region[c]]
+    s = kept.index(start)
+    flat = np.array([r * w + c for r, c in kept], dtype=np.int64)
+    d = distances_from(region, flat)[:, flat]  # (n,n) BFS distances inside the region
+    best: np.ndarray | None = None
+    for order in (
+        np.r_[s:len(kept), 0:s],
+        np.r_[s, s - 1 : -1 : -1, len(kept) - 1 : s : -1],
+    ):  # fmt: skip
+        if improve:
+            order = improve_order(order, d)
+        if best is None or _order_cost(order, d) < _order_cost(best, d):
+            best = order
+    assert best is not None
+    return _repair([kept[i] for i in best], region)
