@@ -349,6 +349,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
     parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--markdown", action="store_true", help="print the table as Markdown with 95%% CIs"
+    )
 
 
 def load_env_config(config: str | None, preset: str | None) -> EnvConfig:
@@ -400,6 +403,39 @@ def format_table(reports: Sequence[dict[str, Any]]) -> str:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(wd) for c, wd in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * wd for wd in widths))
+    return "\n".join(lines)
+
+
+MARKDOWN_COLUMNS = (
+    ("coverage %", "coverage_pct", 1),
+    ("steps to 95%", "steps_to_95", 1),
+    ("steps to 100%", "steps_to_100", 1),
+    ("overlap ratio", "overlap_ratio", 3),
+)
+"""(header, summary key, decimals) of `format_markdown`'s columns."""
+
+
+def format_markdown(
+    reports: Sequence[dict[str, Any]],
+    columns: Sequence[tuple[str, str, int]] = MARKDOWN_COLUMNS,
+) -> str:
+    """A Markdown table, one row per report: `mean [low, high]` per column; makespans add
+    `(c censored)` when c of the episodes never reached the level."""
+
+    def cell(entry: dict[str, Any], digits: int, episodes: int) -> str:
+        mean, (low, high) = entry["mean"], entry["ci95"]
+        text = "–" if mean is None else f"{mean:.{digits}f}"
+        if mean is not None and low is not None and high is not None:
+            text += f" [{low:.{digits}f}, {high:.{digits}f}]"
+        if entry["censored"]:
+            text += f" ({entry['censored']}/{episodes} censored)"
+        return text
+
+    head = ["policy", *(c[0] for c in columns)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for rep in reports:
+        cells = [cell(rep["summary"][key], d, rep["n_episodes"]) for _, key, d in columns]
+        lines.append("| " + " | ".join([rep["policy"], *cells]) + " |")
     return "\n".join(lines)
 
 
@@ -465,7 +501,7 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, PolicySpecError, FileNotFoundError) as err:
         print(f"covermarl evaluate: error: {err}", file=sys.stderr)
         return 2
-    print(format_table(reports))
+    print(format_markdown(reports) if args.markdown else format_table(reports))
     if args.json:
         payload = reports[0] if len(reports) == 1 else {"reports": reports}
         print(f"wrote {write_json_atomic(payload, args.json)}")

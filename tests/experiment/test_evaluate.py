@@ -172,8 +172,9 @@ def test_cli_end_to_end_with_several_policies(tmp_path, monkeypatch, capsys):
         assert (plots / name).stat().st_size > 0
     assert (plots / "bars_coverage_pct.png").is_file()
     # one policy: the file is the report itself
-    assert main([*argv[:3], *argv[5:]]) == 0
+    assert main([*argv[:3], *argv[5:], "--markdown"]) == 0
     validate_report(json.loads(out.read_text()))
+    assert capsys.readouterr().out.startswith("| policy | coverage %")
 
 
 def test_cli_reports_bad_input(tmp_path, capsys):
@@ -260,3 +261,16 @@ def test_report_matches_the_documented_json_schema():
     broken["summary"]["return"]["ci95"] = [0.0]
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate(broken, schema)
+
+
+def test_markdown_table_has_one_row_per_policy_with_intervals():
+    from covermarl.experiment.evaluate import format_markdown
+
+    a = evaluate_policy(RandomPolicy(), TINY, episodes=4, policy_name="a")
+    b = evaluate_policy(SweepPolicy(), TINY, episodes=4, policy_name="b")
+    lines = format_markdown([a, b]).splitlines()
+    assert len(lines) == 4 and lines[0].startswith("| policy | coverage %")
+    mean, (low, high) = a["summary"]["coverage_pct"]["mean"], a["summary"]["coverage_pct"]["ci95"]
+    assert f"{mean:.1f} [{low:.1f}, {high:.1f}]" in lines[2]
+    cens = a["summary"]["steps_to_100"]["censored"]
+    assert (f"({cens}/4 censored)" in lines[2]) == (cens > 0)
