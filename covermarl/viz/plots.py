@@ -174,11 +174,11 @@ def policy_bars(
     heights = np.nan_to_num(np.array(means))
     colors = [palette.agent_color(i) for i in range(len(names))]
     ax.bar(x, heights, yerr=errs, color=colors, capsize=4)
-    for xi, hgt, note in zip(x, heights, notes, strict=True):
+    for xi, hgt, err, note in zip(x, heights, errs, notes, strict=True):
         if note:
             ax.annotate(
                 note,
-                (xi, hgt),
+                (xi, hgt + err),  # above the error bar
                 ha="center",
                 va="bottom",
                 fontsize=8,

@@ -134,3 +134,18 @@ def test_training_curves_from_a_dict_and_a_csv(tmp_path):
 def test_smoothing_is_a_trailing_mean_that_skips_nan():
     y = np.array([1.0, 3.0, np.nan, 5.0])
     np.testing.assert_allclose(plots._smooth(y, 2), [1.0, 2.0, 3.0, 5.0])
+
+
+def test_render_cli_with_a_planner_ends_the_episode_early(tmp_path):
+    planners = pytest.importorskip("covermarl.planners")
+    if "greedy" not in getattr(planners, "PLANNERS", ()):
+        pytest.skip("the greedy planner is not available")
+    static_cfg = TINY.replace(n_dynamic_obstacles=0, max_steps=40)
+    cfg = tmp_path / "static.yaml"
+    cfg.write_text(yaml.safe_dump({"env": to_dict(static_cfg)}))
+    out = tmp_path / "greedy.gif"
+    argv = ["render", "--policy", "greedy", "--config", str(cfg), "--out", str(out)]
+    assert main(argv) == 0
+    n = imageio.imread(out, index=None).shape[0]
+    # full coverage terminates the episode: 18 free cells, 2 agents -> at least 8 steps
+    assert 1 + 8 <= n < static_cfg.max_steps + 1
