@@ -90,7 +90,7 @@ class CoverageCore:
         self.window = config.window
         self.pad = config.window // 2
         e, k, m = num_envs, self.n_agents, config.n_dynamic_obstacles
-        h, w = self.height, self.width
+        h, w, p = self.height, self.width, self.pad
         self.world = World(
             static=np.zeros((e, h, w), dtype=bool),
             agent_pos=np.zeros((e, k, 2), dtype=np.int64),
@@ -103,7 +103,7 @@ class CoverageCore:
             covered=np.zeros(e, dtype=np.int64),
             done=np.zeros(e, dtype=bool),
         )
-        self._canvas = np.zeros((e, h + 2 * self.pad, w + 2 * self.pad, 3), dtype=np.uint8)
+        self._canvas = np.zeros((e, h + 2 * p, w + 2 * p, 3), dtype=np.uint8)
         self._env_keys = np.zeros(e, dtype=np.uint64)  # per env, from its seed
         self._episode = np.zeros(e, dtype=np.int64)  # episodes started since seeding
         self._dyn_keys = np.zeros(e, dtype=np.uint64)  # per episode, for obstacle walks
@@ -111,6 +111,40 @@ class CoverageCore:
         self._first = np.ones(e, dtype=bool)
         self._move_ok = np.zeros((e, h, w, 5), dtype=bool)  # static part of the masks
         self._obs: Observation | None = None
+
+        # --- derived state and constants for the fast paths (not part of any interface) ---
+        # Cells are addressed by flat indices: "padded" = index into the canvas cells
+        # (E*Hp*Wp), "plain" = index into (E*H*W). A move is one added delta in each.
+        hp, wp = h + 2 * p, w + 2 * p
+        self._hw = h * w
+        self._pad_base = (np.arange(e, dtype=np.int64) * hp * wp)[:, None]  # (E,1)
+        self._plain_base = (np.arange(e, dtype=np.int64) * h * w)[:, None]  # (E,1)
+        # plain index + this = index of channel 0 of that cell in the (E,5,H,W) state grid
+        self._state_shift = (np.arange(e, dtype=np.int64) * 4 * h * w)[:, None]  # (E,1)
+        self._delta_pad = ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1]  # (5,)
+        self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
+        self._agent_ids = np.arange(1, k + 1, dtype=np.uint8)
+        self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
+        # scratch cells for the duplicate-target check: E*Hp*Wp canvas cells + one per agent
+        self._scratch = np.zeros(e * hp * wp + e * k, dtype=np.int64)
+        self._own_slot = e * hp * wp + np.arange(e * k, dtype=np.int64).reshape(e, k)
+        self._slot_ids = np.broadcast_to(np.arange(k, dtype=np.int64), (e, k)).copy()
+        self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
+        # proximity: padded deltas of the cells within d_margin (Manhattan) inside the window
+        r = min(config.d_margin, p)
+        self._near_deltas = [
+            dr * wp + dc
+            for dr in range(-r, r + 1)
+            for dc in range(-r, r + 1)
+            if 0 < abs(dr) + abs(dc) <= config.d_margin
+        ]
+        # overlap penalty per V (a cell gains at most one visit per step: V <= 1 + max_steps)
+        self._overlap_lut = R.overlap_table(config.max_steps + 2, config)
+        self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
+        self._agent_pad = np.zeros((e, k), dtype=np.int64)
+        self._agent_plain = np.zeros((e, k), dtype=np.int64)
+        self._dyn_pad = np.zeros((e, m), dtype=np.int64)
+        self._derived_for: World | None = None  # the World the derived arrays describe
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -161,33 +195,50 @@ class CoverageCore:
         self._canvas[idx] = c
         self._move_ok[idx] = O.move_table(c, p)
         self._first[idx] = True
+        self._sync_derived(idx)
+
+    def _sync_derived(self, idx: np.ndarray | None = None) -> None:
+        """Recompute the flat indices and the kept state-grid channels from `world` (for the
+        envs `idx`, or all). Also run when `world` was replaced from outside (checkpoints)."""
+        w, p = self.world, self.pad
+        sel = slice(None) if idx is None else idx
+        wp = self.width + 2 * p
+        ap, dp = w.agent_pos[sel], w.dyn_pos[sel]
+        self._agent_pad[sel] = self._pad_base[sel] + (ap[..., 0] + p) * wp + ap[..., 1] + p
+        self._agent_plain[sel] = self._plain_base[sel] + ap[..., 0] * self.width + ap[..., 1]
+        self._dyn_pad[sel] = self._pad_base[sel] + (dp[..., 0] + p) * wp + dp[..., 1] + p
+        self._state[sel, 2] = w.static[sel]
+        self._state[sel, 3] = np.minimum(w.visits[sel], 255)
+        self._state[sel, 4] = w.visits[sel] > 0
+        self._derived_for = w
 
     # ------------------------------------------------------------------ step
     def step(self, actions: np.ndarray) -> StepResult:
         """Advance every env one step. actions (E,k) int in 0..4 -> `StepResult`."""
         if self._obs is None:
             raise EnvStateError("step() called before reset()")
+        if self._derived_for is not self.world:
+            self._sync_derived()
         w, cfg = self.world, self.config
+        all_running = not w.done.any()
         running = ~w.done  # frozen envs (autoreset off) do nothing
         active = w.alive & running[:, None]  # (E,k) agents that act this step
-        actions = self._check_actions(actions, self._obs.mask, running)
+        actions = self._check_actions(actions, self._obs.mask, running, all_running)
 
-        self.move_dynamic_obstacles(running)
+        self.move_dynamic_obstacles(running, all_running)
         attempted = active & (actions != NOOP)
-        moved, collided, targets = self.resolve_agent_moves(actions, attempted)
-        v_prev = self.update_visits(moved, targets)
+        moved, collided, moved_idx = self.resolve_agent_moves(actions, attempted)
+        v_prev = self.update_visits(moved, moved_idx)
         energy, depleted = self.drain_battery(attempted, active)
-        near = O.near_dynamic(w.agent_pos, w.dyn_pos, cfg.window, cfg.d_margin) & active
+        near = self.near_dynamic_obstacles(active)
+        near &= ~collided
 
-        terms = np.stack(
-            [
-                R.cover_reward(moved, v_prev, cfg),
-                R.overlap_reward(moved, v_prev, cfg),
-                R.energy_reward(attempted, active, cfg),
-                R.collision_reward(collided, near & ~collided, cfg),
-            ],
-            axis=-1,
-        )  # (E,k,4)
+        e, k = self.num_envs, self.n_agents
+        terms = np.empty((e, k, 4), dtype=np.float32)  # (E,k,4) in REWARD_TERMS order
+        R.cover_reward(moved, v_prev, cfg, out=terms[..., 0])
+        terms[..., 1] = self._overlap_lut[v_prev]  # v_prev is 0 where nobody moved
+        R.energy_reward(attempted, active, cfg, out=terms[..., 2])
+        R.collision_reward(collided, near, cfg, out=terms[..., 3])
         w.t += running
         terminated = running & ((w.covered == w.free_cells) | ~w.alive.any(-1))
         truncated = running & ~terminated & (w.t >= cfg.max_steps)
@@ -218,13 +269,13 @@ class CoverageCore:
             coverage=coverage,
             moved=moved,
             collided=collided,
-            near_obstacle=near & ~collided,
+            near_obstacle=near,
             energy=energy,
             depleted=depleted,
         )
 
     def _check_actions(
-        self, actions: np.ndarray, mask: np.ndarray, running: np.ndarray
+        self, actions: np.ndarray, mask: np.ndarray, running: np.ndarray, all_running: bool
     ) -> np.ndarray:
         e, k = self.num_envs, self.n_agents
         a = np.asarray(actions)
@@ -237,8 +288,10 @@ class CoverageCore:
             raise ValueError(
                 f"action {int(a[tuple(bad)])} of env {bad[0]} agent_{bad[1]} is outside 0..4"
             )
-        a = a.astype(np.int64)
-        allowed = np.take_along_axis(mask, a[..., None], axis=-1)[..., 0] | ~running[:, None]
+        a = a.astype(np.int64, copy=False)
+        allowed = mask.reshape(-1, 5)[np.arange(e * k), a.ravel()].reshape(e, k)
+        if not all_running:
+            allowed |= ~running[:, None]
         if not allowed.all():
             if self.config.invalid_action == "raise":
                 env_i, agent_i = np.argwhere(~allowed)[0]
@@ -247,77 +300,107 @@ class CoverageCore:
                     f"(allowed: {np.flatnonzero(mask[env_i, agent_i]).tolist()})"
                 )
             a = np.where(allowed, a, NOOP)
-        return np.where(running[:, None], a, NOOP)
+        return a if all_running else np.where(running[:, None], a, NOOP)
 
     # --- pipeline stages (each mutates only the state it names) -----------------------
-    def move_dynamic_obstacles(self, running: np.ndarray) -> None:
+    def move_dynamic_obstacles(self, running: np.ndarray, all_running: bool = True) -> None:
         """Stage 1: dynamic obstacles take their seeded random-walk step, in index order."""
-        w, c, p = self.world, self._canvas, self.pad
+        w = self.world
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        choice = dynamic_choices(self._dyn_keys, w.t, m)  # (E,m)
-        e = np.arange(self.num_envs)
+        choice = dynamic_choices(self._dyn_keys, w.t, m)  # (E,m) in 0..4, 4 = stay
+        step_pad = self._delta_pad[choice]  # (E,m)
+        cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
+        moved = np.zeros(choice.shape, dtype=bool)
         for j in range(m):
-            old = w.dyn_pos[:, j]
-            new = old + ACTION_DELTAS[choice[:, j]]
-            cell = c[e, new[:, 0] + p, new[:, 1] + p]  # padding reads as static
-            ok = running & (cell[:, O.STATIC] == 0) & (cell[:, O.OCC] == 0) & (choice[:, j] < 4)
-            if ok.any():
-                eo = e[ok]
-                c[eo, old[ok, 0] + p, old[ok, 1] + p, O.OCC] = 0
-                c[eo, new[ok, 0] + p, new[ok, 1] + p, O.OCC] = O.DYNAMIC
-                w.dyn_pos[ok, j] = new[ok]
+            old = self._dyn_pad[:, j]
+            new = old + step_pad[:, j]
+            # a free, unoccupied target; staying (new == old) reads DYNAMIC, so never "ok"
+            ok = (cf[3 * new + O.OCC] == 0) & (cf[3 * new + O.STATIC] == 0)
+            if not all_running:
+                ok &= running
+            cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
+            tgt = np.where(ok, new, old)
+            cf[3 * tgt + O.OCC] = O.DYNAMIC
+            self._dyn_pad[:, j] = tgt
+            moved[:, j] = ok
+        w.dyn_pos += ACTION_DELTAS[np.where(moved, choice, NOOP)]
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Stage 2: simultaneous moves. Returns moved (E,k), collided (E,k), targets (E,k,2)."""
-        w, c, p = self.world, self._canvas, self.pad
-        pos = w.agent_pos
-        targets = pos + ACTION_DELTAS[actions]
-        e = np.arange(self.num_envs)[:, None]
-        # Only attempted moves are checked; their targets are in the grid (mask).
-        tgt_safe = np.where(attempted[..., None], targets, pos)
-        fail = attempted & (c[e, tgt_safe[..., 0] + p, tgt_safe[..., 1] + p, O.OCC] == O.DYNAMIC)
-        tflat = tgt_safe[..., 0] * self.width + tgt_safe[..., 1]
-        pflat = pos[..., 0] * self.width + pos[..., 1]
-        k = self.n_agents
-        lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
-        into = tflat[:, :, None] == pflat[:, None, :]  # i targets j's cell
-        same = (tflat[:, :, None] == tflat[:, None, :]) & lower
-        for _ in range(k + 1):
+        """Stage 2: simultaneous moves. Returns moved (E,k), collided (E,k) and the flat
+        indices (M,) into (E*k) of the agents that moved."""
+        w = self.world
+        cf = self._canvas.reshape(-1)
+        pos = self._agent_pad  # (E,k) padded cells
+        # targets of attempted moves are inside the grid (mask); others "target" their cell
+        tgt = pos + self._delta_pad[actions]
+        occ = cf[3 * tgt + O.OCC]
+        fail = attempted & (occ == O.DYNAMIC)
+        # Cheap pre-check: without a target on an agent's cell and without two attempted
+        # agents sharing a target, nothing but dynamic obstacles can make a move fail.
+        slots = np.where(attempted, tgt, self._own_slot)
+        self._scratch[slots] = self._slot_ids
+        shared = self._scratch[slots] != self._slot_ids  # a later agent wrote the same cell
+        clash = (attempted & ((occ == O.AGENT) | shared)).any(-1)  # (E,)
+        if clash.any():
+            rows = np.flatnonzero(clash)
+            fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
+        moved = attempted & ~fail
+        collided = attempted & fail
+        moved_idx = np.flatnonzero(moved)
+        if moved_idx.size:
+            old, new = pos.reshape(-1)[moved_idx], tgt.reshape(-1)[moved_idx]
+            cf[3 * old + O.OCC] = 0
+            cf[3 * new + O.OCC] = O.AGENT
+            pos.reshape(-1)[moved_idx] = new
+            act = actions.reshape(-1)[moved_idx]
+            self._agent_plain.reshape(-1)[moved_idx] += self._delta_plain[act]
+            w.agent_pos.reshape(-1, 2)[moved_idx] += ACTION_DELTAS[act]
+        return moved, collided, moved_idx
+
+    def _resolve_conflicts(
+        self, tgt: np.ndarray, pos: np.ndarray, attempted: np.ndarray, fail: np.ndarray
+    ) -> np.ndarray:
+        """The iterated failure rule on the D envs that may clash: tgt, pos (D,k) cells,
+        attempted, fail (D,k) bool (dynamic-obstacle failures) -> fail (D,k)."""
+        tgt = np.where(attempted, tgt, pos)
+        into = tgt[:, :, None] == pos[:, None, :]  # (D,k,k): i targets j's cell
+        same = (tgt[:, :, None] == tgt[:, None, :]) & self._lower  # j < i share a target
+        swap_pair = into & np.swapaxes(into, 1, 2)
+        for _ in range(self.n_agents + 1):
             still = attempted & ~fail
             stays = ~still
             hit_stayer = (into & stays[:, None, :]).any(-1)
             contested = (same & still[:, None, :]).any(-1)
-            swap = (into & np.swapaxes(into, 1, 2) & still[:, None, :]).any(-1)
+            swap = (swap_pair & still[:, None, :]).any(-1)
             new_fail = still & (hit_stayer | contested | swap)
             if not new_fail.any():
                 break
             fail |= new_fail
-        moved = attempted & ~fail
-        collided = attempted & fail
-        if moved.any():
-            old = pos.copy()
-            eidx = np.broadcast_to(e, moved.shape)
-            c[eidx[moved], old[moved][:, 0] + p, old[moved][:, 1] + p, O.OCC] = 0
-            pos[moved] = targets[moved]
-            c[eidx[moved], pos[moved][:, 0] + p, pos[moved][:, 1] + p, O.OCC] = O.AGENT
-        return moved, collided, targets
+        return fail
 
-    def update_visits(self, moved: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """Stage 3: V_tot += 1 on entered cells. Returns V_tot before the visit (E,k) int32."""
-        w, c, p = self.world, self._canvas, self.pad
-        e = np.broadcast_to(np.arange(self.num_envs)[:, None], moved.shape)
-        v_prev = w.visits[e, targets[..., 0].clip(0, self.height - 1),
-                          targets[..., 1].clip(0, self.width - 1)]  # fmt: skip
-        v_prev = np.where(moved, v_prev, 0)
-        if moved.any():
-            em, rm, cm = e[moved], targets[moved][:, 0], targets[moved][:, 1]
-            w.visits[em, rm, cm] += 1  # targets of successful moves are distinct per env
-            c[em, rm + p, cm + p, O.VISITS] = np.minimum(w.visits[em, rm, cm], 255)
-            np.add.at(w.covered, em, (v_prev[moved] == 0).astype(np.int64))
+    def update_visits(self, moved: np.ndarray, moved_idx: np.ndarray) -> np.ndarray:
+        """Stage 3: V_tot += 1 on entered cells. Returns V_tot before the visit (E,k) int32
+        (0 where the agent did not move)."""
+        w = self.world
+        v_prev = np.zeros(moved.shape, dtype=np.int32)
+        if moved_idx.size:
+            cells = self._agent_plain.reshape(-1)[moved_idx]  # entered plain cells
+            vf = w.visits.reshape(-1)
+            v = vf[cells]
+            v_prev.reshape(-1)[moved_idx] = v
+            vf[cells] = v + 1  # targets of successful moves are distinct
+            v8 = np.minimum(v + 1, 255).astype(np.uint8)
+            cf = self._canvas.reshape(-1)
+            cf[3 * self._agent_pad.reshape(-1)[moved_idx] + O.VISITS] = v8
+            sf = self._state.reshape(-1)
+            s0 = cells + np.broadcast_to(self._state_shift, moved.shape).reshape(-1)[moved_idx]
+            sf[s0 + 3 * self._hw] = v8
+            sf[s0 + 4 * self._hw] = 1
+            w.covered += ((v_prev == 0) & moved).sum(-1)
         return v_prev
 
     def drain_battery(
@@ -334,43 +417,80 @@ class CoverageCore:
         w.alive &= ~depleted
         return drain.astype(np.float32), depleted
 
+    def near_dynamic_obstacles(self, active: np.ndarray) -> np.ndarray:
+        """(E,k) bool: an active agent has a dynamic obstacle inside its window within
+        d_margin (Manhattan), after this step's moves."""
+        w = self.world
+        m = w.dyn_pos.shape[1]
+        if m == 0 or not self._near_deltas:
+            return np.zeros(active.shape, dtype=bool)
+        if len(self._near_deltas) > 2 * m + 4:  # wide margins: compare positions instead
+            near = O.near_dynamic(w.agent_pos, w.dyn_pos, self.window, self.config.d_margin)
+            return near & active
+        occ = self._canvas.reshape(-1)[O.OCC :: 3]  # occupancy per padded cell
+        near = occ[self._agent_pad + self._near_deltas[0]] == O.DYNAMIC
+        for delta in self._near_deltas[1:]:
+            near |= occ[self._agent_pad + delta] == O.DYNAMIC
+        return near & active
+
     # ------------------------------------------------------------------ observe
     def observe(self, rows: np.ndarray | None = None) -> Observation:
         """Stage 6: observations of the current state (see `Observation`), of all envs or
         of the envs indexed by `rows`."""
         w, cfg = self.world, self.config
         sel = slice(None) if rows is None else rows
-        canvas, agent_pos, alive = self._canvas[sel], w.agent_pos[sel], w.alive[sel]
-        n_env = canvas.shape[0]
+        canvas, agent_pos = self._canvas[sel], w.agent_pos[sel]
+        n_env, k = agent_pos.shape[:2]
         etr = O.crop_windows(canvas, agent_pos, self.window, self.pad)
-        pos = O.normalised_positions(agent_pos, self.height, self.width)
+        pos = agent_pos.astype(np.float32) / self._scale  # (E,k,2)
         cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
         if cfg.battery_capacity is None:
-            batt = np.ones(alive.shape, dtype=np.float32)
+            batt = np.ones((n_env, k), dtype=np.float32)
         else:
             batt = (w.battery[sel] / cfg.battery_capacity).astype(np.float32)
         if cfg.observation == "pil":
             grid, vector = O.pil_codes(etr), pos
         else:
-            k = self.n_agents
-            extra = np.stack([np.repeat(cov[:, None], k, 1), batt], axis=-1)
-            grid, vector = etr, np.concatenate([pos, extra], axis=-1)
-        state_vector = np.concatenate(
-            [
-                cov[:, None],
-                (w.t[sel] / cfg.max_steps).astype(np.float32)[:, None],
-                np.concatenate([pos, batt[..., None]], axis=-1).reshape(n_env, -1),
-            ],
-            axis=-1,
-        )
+            grid = etr
+            vector = np.empty((n_env, k, 4), dtype=np.float32)
+            vector[..., :2] = pos
+            vector[..., 2] = cov[:, None]
+            vector[..., 3] = batt
+        state_vector = np.empty((n_env, 2 + 3 * k), dtype=np.float32)
+        state_vector[:, 0] = cov
+        state_vector[:, 1] = (w.t[sel] / cfg.max_steps).astype(np.float32)
+        per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
+        per_agent[..., :2] = pos
+        per_agent[..., 2] = batt
+        plain = self._agent_plain[sel]
+        mask = self._move_ok.reshape(-1, 5)[plain]  # (E,k,5)
+        if cfg.battery_capacity is not None:
+            mask &= w.alive[sel][..., None]
+            mask[..., NOOP] = True
         return Observation(
             grid=grid,
-            vector=vector.astype(np.float32),
-            mask=O.action_masks(self._move_ok[sel], agent_pos, alive),
-            state_grid=O.global_state_grid(canvas, agent_pos, self.pad),
-            state_vector=state_vector.astype(np.float32),
+            vector=vector,
+            mask=mask,
+            state_grid=self._state_grid(rows),
+            state_vector=state_vector,
             first=self._first[sel].copy(),
         )
+
+    def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
+        """(E,5,H,W) uint8 global state: channels 2-4 are kept up to date, the agent and
+        obstacle channels are written here."""
+        w, st = self.world, self._state
+        sf = st.reshape(-1)
+        shift = self._state_shift
+        sel = slice(None) if rows is None else rows
+        st[sel, :2] = 0
+        shift = shift[sel]
+        agents = self._agent_plain[sel]
+        dyn_pos = w.dyn_pos[sel]
+        dyn = self._plain_base[sel] + dyn_pos[..., 0] * self.width + dyn_pos[..., 1]
+        sf[agents + shift] = self._agent_ids
+        sf[dyn + shift + self._hw] = 1
+        return st.copy() if rows is None else st[rows]
 
     @property
     def last_obs(self) -> Observation:

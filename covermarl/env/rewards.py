@@ -1,7 +1,8 @@
 """Reward terms of paper section 5.1 as pure functions of arrays.
 
-Each term maps what happened this step to an (E, k) float32 array; none reads or writes env
-state. `V_prev` is V_tot of the entered cell read *before* this step's visits are added.
+Each term maps what happened this step to an (E, k) float32 array (written into `out` when
+given); none reads or writes env state. `V_prev` is V_tot of the entered cell read *before*
+this step's visits are added.
 """
 
 from __future__ import annotations
@@ -11,31 +12,62 @@ import numpy as np
 from covermarl.env.config import EnvConfig
 
 
-def cover_reward(moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+def _result(values: np.ndarray, out: np.ndarray | None) -> np.ndarray:
+    if out is None:
+        return values.astype(np.float32)
+    out[...] = values
+    return out
+
+
+def cover_reward(
+    moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
+) -> np.ndarray:
     """R_cover = +reward_cover for a successful move into a cell with V_tot = 0.
 
     moved (E,k) bool, v_prev (E,k) int -> (E,k) float32.
     """
-    return np.where(moved & (v_prev == 0), cfg.reward_cover, 0.0).astype(np.float32)
+    gain = np.float32(cfg.reward_cover)
+    return _result(np.where(moved & (v_prev == 0), gain, np.float32(0.0)), out)
 
 
-def overlap_reward(moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+def overlap_penalty(v: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+    """-min(overlap_scale V^overlap_power, overlap_cap) as float32 for visit counts v >= 1."""
+    v = np.asarray(v, dtype=np.float64)
+    return (-np.minimum(cfg.overlap_scale * v**cfg.overlap_power, cfg.overlap_cap)).astype(
+        np.float32
+    )
+
+
+def overlap_table(size: int, cfg: EnvConfig) -> np.ndarray:
+    """(size,) float32 lookup: entry V = R_overlap of entering a cell visited V times
+    (entry 0 = 0, no overlap)."""
+    table = overlap_penalty(np.arange(size), cfg)
+    table[0] = 0.0
+    return table
+
+
+def overlap_reward(
+    moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
+) -> np.ndarray:
     """R_overlap = -min(0.5 V_tot^1.5, 5) for a successful move into a covered cell."""
-    v = v_prev.astype(np.float64)
-    pen = np.minimum(cfg.overlap_scale * v**cfg.overlap_power, cfg.overlap_cap)
-    return np.where(moved & (v_prev >= 1), -pen, 0.0).astype(np.float32)
+    pen = overlap_penalty(v_prev, cfg)
+    return _result(np.where(moved & (v_prev >= 1), pen, np.float32(0.0)), out)
 
 
-def energy_reward(attempted: np.ndarray, active: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+def energy_reward(
+    attempted: np.ndarray, active: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
+) -> np.ndarray:
     """R_energy = -(lambda1 d + lambda2 theta) for a move attempt (d = 1, theta = 0), else
     -lambda3 for NoOp; 0 for agents no longer active (battery empty before the step)."""
-    move_cost = cfg.lambda1 * 1.0 + cfg.lambda2 * 0.0
-    r = np.where(attempted, -move_cost, -cfg.lambda3)
-    return np.where(active, r, 0.0).astype(np.float32)
+    move_cost = np.float32(-(cfg.lambda1 * 1.0 + cfg.lambda2 * 0.0))
+    idle = np.where(active, np.float32(-cfg.lambda3), np.float32(0.0))
+    return _result(np.where(attempted, move_cost, idle), out)  # attempted implies active
 
 
-def collision_reward(collided: np.ndarray, near: np.ndarray, cfg: EnvConfig) -> np.ndarray:
+def collision_reward(
+    collided: np.ndarray, near: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
+) -> np.ndarray:
     """R_collision = -10 if the move failed on an occupied target, else -1 if a dynamic
     obstacle in the window is within d_margin (Manhattan) after the move, else 0."""
-    r = np.where(collided, -cfg.collision_penalty, np.where(near, -cfg.proximity_penalty, 0.0))
-    return r.astype(np.float32)
+    close = np.where(near, np.float32(-cfg.proximity_penalty), np.float32(0.0))
+    return _result(np.where(collided, np.float32(-cfg.collision_penalty), close), out)

@@ -1,0 +1,123 @@
+"""`covermarl bench env`: agent-steps per second of the batched core and of the PettingZoo loop.
+
+Both loops play uniformly random *allowed* actions drawn from the current masks. The draw
+happens outside the timed region (one vectorised draw per batched step, one `rng.choice` per
+agent in the PettingZoo loop), so only `CoverageCore.step` / `ParallelEnv.step` are timed.
+Auto-resets (map generation included) happen inside `step` and are timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from covermarl.env.config import EnvConfig, load_env_preset
+from covermarl.env.core import CoverageCore
+from covermarl.env.pettingzoo import CoverageParallelEnv
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `covermarl bench env`."""
+    parser.add_argument("--preset", default="paper-10x10", help="configs/<NAME>.yaml")
+    parser.add_argument("--observation", choices=["pil", "etr"], default=None,
+                        help="override the preset's observation")  # fmt: skip
+    parser.add_argument("--window", type=int, default=None, help="override the window z")
+    parser.add_argument("--num-envs", type=int, default=1024, help="E of the batched core")
+    parser.add_argument("--steps", type=int, default=200, help="timed batched steps")
+    parser.add_argument("--pz-steps", type=int, default=2000, help="timed PettingZoo steps")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def random_allowed(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(E,k) uniformly random allowed actions from mask (E,k,5) bool."""
+    u = rng.random(mask.shape, dtype=np.float32) + 1e-3  # > 0 so an allowed action wins
+    u *= mask
+    return u.argmax(-1)
+
+
+def bench_core(cfg: EnvConfig, num_envs: int, steps: int, seed: int) -> dict[str, float]:
+    """Time `steps` batched steps (after a short warm-up) -> agent-steps/s and seconds."""
+    core = CoverageCore(cfg, num_envs)
+    obs = core.reset(seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(10):  # warm-up: caches, first allocations
+        obs = core.step(random_allowed(obs.mask, rng)).obs
+    elapsed = 0.0
+    for _ in range(steps):
+        actions = random_allowed(obs.mask, rng)
+        t0 = time.perf_counter()
+        result = core.step(actions)
+        elapsed += time.perf_counter() - t0
+        obs = result.obs
+    agent_steps = steps * num_envs * cfg.n_agents
+    return {"seconds": elapsed, "agent_steps": agent_steps, "rate": agent_steps / elapsed}
+
+
+def bench_pettingzoo(cfg: EnvConfig, steps: int, seed: int) -> dict[str, float]:
+    """Time `steps` `ParallelEnv.step` calls (resetting when the episode ends)."""
+    env = CoverageParallelEnv(config=cfg)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    elapsed, agent_steps = 0.0, 0
+    for _ in range(steps):
+        if not env.agents:
+            obs, _ = env.reset()
+        actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
+        t0 = time.perf_counter()
+        obs = env.step(actions)[0]
+        elapsed += time.perf_counter() - t0
+        agent_steps += len(actions)
+    return {"seconds": elapsed, "agent_steps": agent_steps, "rate": agent_steps / elapsed}
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run both benchmarks and print the figures (or one JSON object with `--json`)."""
+    cfg = load_env_preset(args.preset)
+    changes: dict[str, Any] = {}
+    if args.observation is not None:
+        changes["observation"] = args.observation
+    if args.window is not None:
+        changes["window"] = args.window
+    cfg = cfg.replace(**changes) if changes else cfg
+    if args.num_envs < 1 or args.steps < 1 or args.pz_steps < 1:
+        raise ValueError("--num-envs, --steps and --pz-steps must be >= 1")
+    core = bench_core(cfg, args.num_envs, args.steps, args.seed)
+    pz = bench_pettingzoo(cfg, args.pz_steps, args.seed)
+    out = {
+        "agent_steps_per_s": core["rate"],
+        "pettingzoo_agent_steps_per_s": pz["rate"],
+        "speedup": core["rate"] / pz["rate"],
+        "preset": args.preset,
+        "observation": cfg.observation,
+        "window": cfg.window,
+        "num_envs": args.num_envs,
+        "n_agents": cfg.n_agents,
+        "grid": [cfg.height, cfg.width],
+        "steps": args.steps,
+        "pettingzoo_steps": args.pz_steps,
+        "core_seconds": core["seconds"],
+        "pettingzoo_seconds": pz["seconds"],
+        "timing": "step() only; random allowed actions drawn outside the timed region",
+        "cpus": os.cpu_count(),
+        "machine": platform.processor() or platform.machine(),
+        "numpy": np.__version__,
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(
+            f"{args.preset} {cfg.observation} z={cfg.window} E={args.num_envs} k={cfg.n_agents}\n"
+            f"  batched core : {core['rate'] / 1e6:8.3f} M agent-steps/s "
+            f"({args.steps} steps, {core['seconds']:.2f} s in step)\n"
+            f"  PettingZoo   : {pz['rate'] / 1e3:8.1f} k agent-steps/s "
+            f"({args.pz_steps} steps, {pz['seconds']:.2f} s in step)\n"
+            f"  speedup      : {out['speedup']:8.1f}x"
+        )
+    return 0
