@@ -200,6 +200,19 @@ def plan_moves(
 
     width = shape[1]
     dyn_rc = np.stack(np.divmod(dyn_cells, width), axis=-1)  # (m',2)
+    # an idle agent (no target) standing on every shortest step of a busy one is asked to
+    # step aside, else it could block a corridor for good
+    yield_to: dict[int, int] = {}  # idle agent -> target of the agent it makes way for
+    for i in range(k):
+        cur, t = int(pos[i]), int(targets[i])
+        if t < 0 or t == cur or not mask[i, :4].any():
+            continue
+        steps = [int(neighbours[cur, a]) for a in MOVES if mask[i, a]]
+        steps = [n for n in steps if dist[n, t] == dist[cur, t] - 1 and not dyn[n]]
+        idle = [holder[n] for n in steps if n in holder and targets[holder[n]] < 0]
+        if steps and len(idle) == len(steps):
+            for j in idle:
+                yield_to.setdefault(j, t)
     for i in range(k):
         cur, t = int(pos[i]), int(targets[i])
         if not mask[i, :4].any() or t == cur:
@@ -214,7 +227,12 @@ def plan_moves(
             # nothing to chase: give room to nearby dynamic obstacles (one trapped in a dead
             # end beside an agent could otherwise never leave the cell it keeps uncovered)
             stuck[i] = 0
-            if dyn_rc.size and options:
+            if i in yield_to and options:
+                # step off the other agent's way: to a cell no nearer its target if possible
+                away = yield_to[i]
+                choice = max(options, key=lambda a: (dist[neighbours[cur, a], away]
+                                                     >= dist[cur, away], -a))  # fmt: skip
+            elif dyn_rc.size and options:
                 choice = _give_room(cur, options, neighbours, dyn_rc, width)
             if choice >= 0:
                 n = int(neighbours[cur, choice])
