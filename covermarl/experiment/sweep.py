@@ -52,6 +52,7 @@ TrialFn = Callable[[str, int, str, tuple[str, ...]], Mapping[str, Any]]
 ENGINES = ("local", "ray")
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.txt"
+LOG_FILE = "trial.log"
 _SEED_TOKEN = re.compile(r"(\d+)(?:-(\d+))?")
 RAY_MISSING = "the ray engine needs Ray, which is an optional extra: pip install 'covermarl[ray]'"
 
@@ -230,8 +231,9 @@ def _limit_threads(threads: int) -> None:
 def execute_trial(trial_fn: TrialFn, trial: Trial, threads: int | None = None) -> dict[str, Any]:
     """Run one trial and return its record; never raises for an error of the trial itself.
 
-    On success `result.json` is written atomically (and an old `error.txt` removed); on failure
-    `error.txt` holds the error and traceback.
+    The trial's stdout and stderr go to `<run_dir>/trial.log`. On success `result.json` is
+    written atomically (and an old `error.txt` removed); on failure `error.txt` holds the
+    error and traceback.
     """
     if threads is not None:
         _limit_threads(threads)
@@ -239,7 +241,13 @@ def execute_trial(trial_fn: TrialFn, trial: Trial, threads: int | None = None) -
     run_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     try:
-        result = dict(trial_fn(trial.config_path, trial.seed, trial.run_dir, trial.overrides))
+        # the trial's own prints go to its log, keeping the sweep's progress display readable
+        with (
+            open(run_dir / LOG_FILE, "a") as log,
+            contextlib.redirect_stdout(log),
+            contextlib.redirect_stderr(log),
+        ):
+            result = dict(trial_fn(trial.config_path, trial.seed, trial.run_dir, trial.overrides))
         write_json_atomic(run_dir / RESULT_FILE, result)
     except Exception as err:
         tb = traceback.format_exc()

@@ -1,0 +1,153 @@
+"""`covermarl reproduce table1`: every row and column of the table filled, pictures written."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from covermarl.experiment.reproduce import (
+    PAPER,
+    PLANNERS,
+    SETTINGS,
+    ReproduceError,
+    reproduce_table1,
+    table1_configs,
+)
+
+pytest.importorskip("torch")
+
+
+def _env(setting: str, observation: str) -> dict:
+    grid, window = setting.split("_w")
+    h, w = (int(x) for x in grid.split("x"))
+    return {
+        "height": h,
+        "width": w,
+        "n_static_obstacles": 6,
+        "n_agents": 2,
+        "max_steps": 8,
+        "observation": observation,
+        "window": int(window),
+    }
+
+
+def _fake_paper_dir(root: Path) -> Path:
+    """Tiny stand-ins for configs/paper: the 8 Table 1 configs and one ablation."""
+    (root / "ablations").mkdir(parents=True)
+    mlp = {"actor": "mlp", "critic": "mlp", "actor_hidden": [8], "critic_hidden": [8]}
+    for s in SETTINGS:
+        pil = {"env": _env(s, "pil"), "model": mlp}
+        (root / f"maddpg_pil_{s}.yaml").write_text(yaml.safe_dump(pil))
+        etr = {
+            "env": _env(s, "etr"),
+            "model": {"actor": "cnn", "critic": "cnn"},
+            "replay": {"prioritized": True},
+            "curiosity": {"enabled": True},
+        }
+        (root / f"ours_etr_{s}.yaml").write_text(yaml.safe_dump(etr))
+    abl = {"env": _env("10x10_w3", "etr"), "model": {"actor": "cnn", "critic": "cnn"}}
+    (root / "ablations" / "no_curiosity_10x10_w3.yaml").write_text(yaml.safe_dump(abl))
+    return root
+
+
+def _first_table(text: str, heading: str) -> list[list[str]]:
+    """Cells of the first Markdown table after `heading` (header and rule dropped)."""
+    rows: list[list[str]] = []
+    for line in text.split(heading, 1)[1].splitlines():
+        if line.startswith("|"):
+            rows.append([c.strip() for c in line.strip("|").split("|")])
+        elif rows:
+            break
+    return rows[2:]
+
+
+def test_table1_configs_and_errors(tmp_path: Path) -> None:
+    paper = _fake_paper_dir(tmp_path / "paper")
+    entries = table1_configs(paper)
+    assert [e.name for e in entries][:2] == ["maddpg_pil_10x10_w3", "ours_etr_10x10_w3"]
+    assert len(entries) == 9 and entries[-1].family == "ablation"
+    assert entries[-1].setting == "10x10_w3"
+    (paper / "ours_etr_20x20_w17.yaml").unlink()
+    with pytest.raises(ReproduceError, match="ours_etr_20x20_w17"):
+        table1_configs(paper)
+
+
+def test_same_maps_and_selection_seed_are_enforced(tmp_path: Path) -> None:
+    paper = _fake_paper_dir(tmp_path / "paper")
+    with pytest.raises(ReproduceError, match=r"eval\.seed"):
+        reproduce_table1(tmp_path / "o", quick=True, paper_dir=paper, eval_seed=0)
+    bad = yaml.safe_load((paper / "maddpg_pil_10x10_w9.yaml").read_text())
+    bad["env"]["max_steps"] = 9
+    (paper / "maddpg_pil_10x10_w9.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(ReproduceError, match="max_steps"):
+        reproduce_table1(tmp_path / "o", quick=True, paper_dir=paper)
+
+
+def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
+    pytest.importorskip("covermarl.planners", reason="planners")
+    paper = _fake_paper_dir(tmp_path / "paper")
+    out = tmp_path / "table1"
+    path = reproduce_table1(
+        out,
+        quick=True,
+        paper_dir=paper,
+        eval_episodes=2,
+        workers=2,
+        progress=False,
+        overrides=["train.warmup_steps=8"],
+    )
+    text = path.read_text()
+    main = _first_table(text, "## Coverage % on held-out maps (Table 1)")
+    labels = [r[0] for r in main]
+    assert labels == [
+        "MADDPG (PIL), paper",
+        "MADDPG (PIL), this code",
+        "Our approach (ETR), paper",
+        "Our approach (ETR), this code",
+        *(f"planner: {p}" for p in PLANNERS),
+    ]
+    assert all(len(r) == 1 + len(SETTINGS) for r in main)
+    assert [float(c) for c in main[0][1:]] == [PAPER["maddpg_pil"][s] for s in SETTINGS]
+    assert [float(c) for c in main[2][1:]] == [PAPER["ours_etr"][s] for s in SETTINGS]
+    for row in main:
+        for cell in row[1:]:
+            assert re.fullmatch(r"\d+\.\d\d( ± \d+\.\d\d)?", cell), (row[0], cell)
+    for s in SETTINGS:
+        detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
+        n_learned = 3 if s == "10x10_w3" else 2
+        assert len(detail) == n_learned + len(PLANNERS)
+        for row in detail:
+            assert len(row) == 9 and "–" not in row, row
+            assert row[4].endswith("/2 censored)") and row[5].endswith("/2 censored)")
+        assert (out / "figures" / f"coverage_{s}.png").is_file()
+        assert (out / "figures" / f"heatmap_{s}_ours_etr_{s}.png").is_file()
+        assert (out / "figures" / f"heatmap_{s}_maddpg_pil_{s}.png").is_file()
+    assert "ablation: no_curiosity_10x10_w3" in text
+    # the learned rows aggregate the held-out reports on the shared maps
+    rep = json.loads((out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "heldout.json").read_text())
+    planner = json.loads(
+        (out / "planners" / "greedy_10x10_w3" / "seed_0" / "heldout.json").read_text()
+    )
+    assert [e["seed"] for e in rep["episodes"]] == [e["seed"] for e in planner["episodes"]]
+    cov = float(main[3][1])
+    assert cov == pytest.approx(rep["summary"]["coverage_pct"]["mean"], abs=0.006)
+    # a rerun does no new training
+    before = (out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "result.json").stat().st_mtime_ns
+    reproduce_table1(
+        out,
+        quick=True,
+        paper_dir=paper,
+        eval_episodes=2,
+        progress=False,
+        overrides=["train.warmup_steps=8"],
+    )
+    after = (out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "result.json").stat().st_mtime_ns
+    assert before == after
+    statuses = {
+        t["status"] for t in json.loads((out / "sweep" / "trials.json").read_text())["trials"]
+    }
+    assert statuses == {"cached"}
