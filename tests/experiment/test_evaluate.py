@@ -274,3 +274,23 @@ def test_markdown_table_has_one_row_per_policy_with_intervals():
     assert f"{mean:.1f} [{low:.1f}, {high:.1f}]" in lines[2]
     cens = a["summary"]["steps_to_100"]["censored"]
     assert (f"({cens}/4 censored)" in lines[2]) == (cens > 0)
+
+
+def test_cli_with_real_planners(tmp_path):
+    planners = pytest.importorskip("covermarl.planners")
+    if "greedy" not in getattr(planners, "PLANNERS", ()):
+        pytest.skip("the greedy planner is not available")
+    static = tmp_path / "static.yaml"
+    cfg = TINY.replace(n_dynamic_obstacles=0, max_steps=30)
+    static.write_text(yaml.safe_dump({"env": to_dict(cfg)}))
+    out = tmp_path / "planners.json"
+    argv = ["evaluate", "--policy", "random", "--policy", "greedy", "--config", str(static)]
+    assert main([*argv, "--episodes", "4", "--json", str(out), "--no-progress"]) == 0
+    random_rep, greedy_rep = reports_of(json.loads(out.read_text()))
+    # full map knowledge on a small connected static map: greedy covers everything
+    assert greedy_rep["summary"]["coverage_pct"]["mean"] == 100.0
+    assert greedy_rep["summary"]["steps_to_100"]["censored"] == 0
+    assert greedy_rep["summary"]["steps_to_100"]["mean"] >= 6  # the lower bound
+    assert [e["seed"] for e in random_rep["episodes"]] == [
+        e["seed"] for e in greedy_rep["episodes"]
+    ]
