@@ -14,7 +14,7 @@ actions its mask allows. `make_planner(name, env_config, seed)` builds one by na
 from __future__ import annotations
 
 from covermarl.env.config import EnvConfig
-from covermarl.planners.darp import DarpPlanner, darp_regions, makespan_lower_bound
+from covermarl.planners.darp import DarpPlanner, darp_plan, darp_regions, makespan_lower_bound
 from covermarl.planners.frontier import FrontierPlanner
 from covermarl.planners.greedy import GreedyPlanner
 from covermarl.planners.random import RandomPlanner
@@ -47,6 +47,7 @@ __all__ = [
     "FrontierPlanner",
     "GreedyPlanner",
     "RandomPlanner",
+    "darp_plan",
     "darp_regions",
     "make_planner",
     "makespan_lower_bound",

@@ -341,6 +341,12 @@ class BatchPlanner:
             raise ValueError(
                 f"observation has {e_count} envs but the world has {world.static.shape[0]}"
             )
+        grid = (self.config.height, self.config.width)
+        if world.static.shape[1:] != grid or k != self.config.n_agents:
+            raise ValueError(
+                f"{self.name} was built for {self.config.n_agents} agents on a {grid} grid, "
+                f"got {k} agents on a {world.static.shape[1:]} grid"
+            )
         fresh = e_count != self.num_envs
         if fresh:
             self._resize(e_count)

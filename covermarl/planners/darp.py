@@ -16,14 +16,18 @@ regions are already connected apart from ties, so this rarely fires). The most b
 division seen (smallest largest region) is then refined by moving single boundary cells from a
 region to an adjacent one at least 2 cells smaller whenever the donor stays connected. The
 result partitions the free cells into k connected regions, each holding its agent's start.
-Everything is deterministic.
 
 **Paths** (`covermarl.planners.stc.stc_path`): an STC path per region from the agent's start,
-with the documented fallback for partially blocked coarse cells and odd dimensions.
+with the documented fallback for partially blocked coarse cells and odd dimensions. Since the
+makespan is the longest path, not the largest region, `darp_plan` then runs a few path-aware
+rebalancing rounds (each region's path overhead counts as extra load; a round is kept only if
+the longest path gets shorter). Everything is deterministic.
 
-**Execution**: each agent's target is the first cell of its path not covered yet; it steps
-there along a BFS shortest path (one cell when it is the next path cell), waiting for or
-detouring around dynamic obstacles and other agents as in `covermarl.planners.greedy`. An
+**Execution**: each agent's target is the first cell of its path not covered yet (when a
+dynamic obstacle sits on it, the next uncovered one within `_LOOKAHEAD` path cells, returning
+later); it steps there along a BFS shortest path (one cell when it is the next path cell),
+waiting for or detouring around dynamic obstacles and other agents as in
+`covermarl.planners.greedy`. An
 agent whose path is done NoOps (giving room to dynamic obstacles).
 
 Makespan lower bound for any planner: ceil((F - k) / k) steps for F free cells (the k start
@@ -51,6 +55,7 @@ from covermarl.planners._grid import (
 from covermarl.planners.stc import Cell, stc_path
 
 _NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
+_LOOKAHEAD = 4  # path cells an agent may skip past a dynamic obstacle (and come back to)
 
 
 def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
@@ -99,15 +104,23 @@ def _neighbour_labels(out: np.ndarray) -> list[np.ndarray]:
     return [pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]]
 
 
-def _refine(out: np.ndarray, dist: np.ndarray, starts: np.ndarray, max_moves: int) -> np.ndarray:
-    """Move single boundary cells from a region to an adjacent region at least 2 cells smaller
-    while the donor stays connected (each move lowers the sum of squared sizes)."""
+def _refine(
+    out: np.ndarray,
+    dist: np.ndarray,
+    starts: np.ndarray,
+    max_moves: int,
+    offset: np.ndarray | None = None,
+) -> np.ndarray:
+    """Move single boundary cells from a region to an adjacent region whose load is at least
+    2 lower while the donor stays connected (each move lowers the sum of squared loads).
+    load = size + offset (k,) (offset: a fixed extra cost per region, default 0)."""
     k = len(starts)
     w = out.shape[1]
     is_start = np.zeros(out.size, dtype=bool)
     is_start[starts[:, 0] * w + starts[:, 1]] = True
+    extra = np.zeros(k, dtype=np.int64) if offset is None else offset.astype(np.int64)
     for _ in range(max_moves):
-        sizes = np.bincount(out[out >= 0], minlength=k)
+        sizes = np.bincount(out[out >= 0], minlength=k) + extra
         moved = False
         flat = out.ravel()
         for donor in np.argsort(-sizes, kind="stable"):
@@ -183,17 +196,54 @@ def darp_regions(
     return _refine(best.copy(), dist, starts, refine_moves)
 
 
+def darp_plan(
+    static: np.ndarray, starts: np.ndarray, iterations: int = 100, rebalance_rounds: int = 3
+) -> tuple[np.ndarray, list[list[Cell]]]:
+    """DARP regions (H,W) int64 and one STC path per agent for `static` (H,W) bool and
+    `starts` (k,2). After `darp_regions`, up to `rebalance_rounds` path-aware rounds: each
+    region's path overhead (path steps - (size - 1)) is added to its load and `_refine` moves
+    boundary cells again; a round is kept only if it shortens the longest path."""
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
+    k, w = len(starts), static.shape[1]
+    cells = [(int(r), int(c)) for r, c in starts]
+
+    def plan(regions: np.ndarray) -> tuple[list[list[Cell]], np.ndarray]:
+        paths = [stc_path(regions == i, cells[i]) for i in range(k)]
+        return paths, np.array([len(p) - 1 for p in paths], dtype=np.int64)
+
+    regions = darp_regions(static, starts, iterations=iterations)
+    paths, steps = plan(regions)
+    dist = distances_from(~np.asarray(static, dtype=bool), starts[:, 0] * w + starts[:, 1])
+    for _ in range(rebalance_rounds):
+        sizes = np.bincount(regions[regions >= 0], minlength=k)
+        moved = _refine(regions.copy(), dist, starts, 400, offset=steps - (sizes - 1))
+        new_paths, new_steps = plan(moved)
+        if new_steps.max() >= steps.max():
+            break
+        regions, paths, steps = moved, new_paths, new_steps
+    return regions, paths
+
+
 class DarpPlanner(BatchPlanner):
     """DARP division + STC path per agent, computed when an episode starts (see the module
     docstring). `regions(e)` and `paths(e)` expose the plan of env e."""
 
     name = "darp"
 
-    def __init__(self, env_config: EnvConfig, seed: int = 0, iterations: int = 100) -> None:
+    def __init__(
+        self,
+        env_config: EnvConfig,
+        seed: int = 0,
+        iterations: int = 100,
+        rebalance_rounds: int = 3,
+    ) -> None:
         super().__init__(env_config, seed)
         if iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {iterations}")
+        if rebalance_rounds < 0:
+            raise ValueError(f"rebalance_rounds must be >= 0, got {rebalance_rounds}")
         self.iterations = int(iterations)
+        self.rebalance_rounds = int(rebalance_rounds)
         self._caches: list[DistanceCache] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
@@ -213,12 +263,10 @@ class DarpPlanner(BatchPlanner):
 
     def _reset_env(self, e: int, obs: Observation, world: World) -> None:
         static, starts = world.static[e], world.agent_pos[e]
-        regions = darp_regions(static, starts, iterations=self.iterations)
+        regions, paths = darp_plan(static, starts, self.iterations, self.rebalance_rounds)
         w = static.shape[1]
         self._regions[e] = regions
-        self._paths[e] = [
-            stc_path(regions == i, (int(r), int(c))) for i, (r, c) in enumerate(starts)
-        ]
+        self._paths[e] = paths
         self._flat[e] = [
             np.array([r * w + c for r, c in p], dtype=np.int64) for p in self._paths[e]
         ]
@@ -246,15 +294,22 @@ class DarpPlanner(BatchPlanner):
         dist = self._caches[e].get(passable)
         visits = world.visits[e].ravel()
         k = self.config.n_agents
+        dyn = dynamic_cells(world, e)
         targets = np.full(k, -1, dtype=np.int64)
         for i in range(k):
             path, p = self._flat[e][i], int(self._ptr[e, i])
             while p < len(path) and visits[path[p]] > 0:
                 p += 1
             self._ptr[e, i] = p
-            if p < len(path) and world.alive[e, i]:
-                targets[i] = path[p]
+            # a dynamic obstacle on the next cell: cover the following ones meanwhile
+            q = p
+            while q < len(path) and (visits[path[q]] > 0 or dyn[path[q]]) and q < p + _LOOKAHEAD:
+                q += 1
+            if q < len(path) and (visits[path[q]] > 0 or dyn[path[q]]):
+                q = p
+            if q < len(path) and world.alive[e, i]:
+                targets[i] = path[q]
         return plan_moves(
             dist, self.neighbours, passable, agent_cells(world, e), targets, obs.mask[e],
-            dynamic_cells(world, e), visits, self._stuck[e], self.rng,
+            dyn, visits, self._stuck[e], self.rng,
         )  # fmt: skip

@@ -1,12 +1,14 @@
 """DARP regions partition the free cells into connected regions holding the starts; STC paths
 cover their regions with 4-neighbour steps; all of it deterministic."""
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy import ndimage
 
 from covermarl.env import CoverageCore, EnvConfig, load_env_preset
-from covermarl.planners import DarpPlanner, darp_regions, stc_path
+from covermarl.planners import DarpPlanner, darp_plan, darp_regions, stc_path
 from covermarl.planners.stc import stc_cycle
 
 
@@ -30,20 +32,34 @@ def random_maps(n: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
 def assert_valid_path(path: list[tuple[int, int]], region: np.ndarray, start: tuple) -> None:
     assert path[0] == start
     assert set(path) == {(int(r), int(c)) for r, c in np.argwhere(region)}
-    for (r0, c0), (r1, c1) in zip(path, path[1:], strict=False):
+    for (r0, c0), (r1, c1) in itertools.pairwise(path):
         assert abs(r0 - r1) + abs(c0 - c1) == 1
+
+
+def assert_valid_regions(regions: np.ndarray, static: np.ndarray, starts: np.ndarray) -> None:
+    k = len(starts)
+    assert regions.shape == static.shape
+    assert (regions[static] == -1).all()
+    assert ((regions[~static] >= 0) & (regions[~static] < k)).all()  # a partition
+    for i, (r, c) in enumerate(starts):
+        assert regions[r, c] == i
+        assert ndimage.label(regions == i)[1] == 1  # 4-connected
 
 
 def test_regions_partition_connected_and_hold_starts() -> None:
     for static, starts in random_maps(25, seed=1):
-        regions = darp_regions(static, starts)
-        k = len(starts)
-        assert regions.shape == static.shape
-        assert (regions[static] == -1).all()
-        assert ((regions[~static] >= 0) & (regions[~static] < k)).all()  # a partition
+        assert_valid_regions(darp_regions(static, starts), static, starts)
+
+
+def test_path_aware_plan_keeps_valid_regions_and_never_lengthens() -> None:
+    for static, starts in random_maps(12, seed=5):
+        regions, paths = darp_plan(static, starts)
+        assert_valid_regions(regions, static, starts)
         for i, (r, c) in enumerate(starts):
-            assert regions[r, c] == i
-            assert ndimage.label(regions == i)[1] == 1  # 4-connected
+            assert_valid_path(paths[i], regions == i, (int(r), int(c)))
+        plain, plain_paths = darp_plan(static, starts, rebalance_rounds=0)
+        assert np.array_equal(plain, darp_regions(static, starts))
+        assert max(map(len, paths)) <= max(map(len, plain_paths))
 
 
 def test_regions_balanced_on_paper_maps() -> None:
@@ -97,7 +113,7 @@ def test_stc_on_open_even_grid_is_a_hamiltonian_path() -> None:
     cycle = stc_cycle(region)
     assert sorted(cycle) == [(r, c) for r in range(4) for c in range(6)]
     closed = [*cycle, cycle[0]]
-    assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in zip(closed, closed[1:]))
+    assert all(abs(a[0] - b[0]) + abs(a[1] - b[1]) == 1 for a, b in itertools.pairwise(closed))
     path = stc_path(region, (2, 3))
     assert len(path) == 24 and len(set(path)) == 24
 
@@ -109,8 +125,11 @@ def test_stc_odd_and_partial_fallback() -> None:
     assert_valid_path(stc_path(region, (0, 0)), region, (0, 0))
     line = np.zeros((1, 5), dtype=bool)
     line[0, :] = True
-    assert stc_path(line, (0, 2)) in ([(0, 2), (0, 1), (0, 0), (0, 1), (0, 2), (0, 3), (0, 4)],
-                                      [(0, 2), (0, 3), (0, 4), (0, 3), (0, 2), (0, 1), (0, 0)])  # fmt: skip
+    # a line: out to one end, back and out to the other (either way round is 6 steps)
+    assert stc_path(line, (0, 2)) in (
+        [(0, 2), (0, 1), (0, 0), (0, 1), (0, 2), (0, 3), (0, 4)],
+        [(0, 2), (0, 3), (0, 4), (0, 3), (0, 2), (0, 1), (0, 0)],
+    )
     assert stc_path(np.ones((1, 1), dtype=bool), (0, 0)) == [(0, 0)]
 
 

@@ -17,7 +17,9 @@ def test_registry_names_build_policies() -> None:
 
 
 def test_unknown_planner_lists_names() -> None:
-    with pytest.raises(ValueError, match="unknown planner 'astar'.*random, greedy, frontier, darp"):
+    with pytest.raises(
+        ValueError, match=r"unknown planner 'astar'.*random, greedy, frontier, darp"
+    ):
         make_planner("astar", EnvConfig())
 
 

@@ -68,6 +68,15 @@ def test_world_and_observation_batches_must_agree() -> None:
         GreedyPlanner(cfg).act(obs, big.world)
 
 
+def test_planner_built_for_another_config_refuses() -> None:
+    cfg = EnvConfig(height=5, width=5, n_static_obstacles=2, n_agents=1)
+    core = CoverageCore(cfg.replace(width=6), 1)
+    obs = core.reset(0)
+    for name in ("greedy", "frontier", "darp"):
+        with pytest.raises(ValueError, match=r"1 agents on a \(5, 5\) grid"):
+            make_planner(name, cfg).act(obs, core.world)
+
+
 def test_random_is_uniform_over_allowed_actions() -> None:
     cfg = EnvConfig(height=5, width=5, n_static_obstacles=0, n_agents=2)
     core = CoverageCore(cfg, 1)
