@@ -459,7 +459,7 @@ class MADDPG:
     def _check_finite(self, name: str, value: torch.Tensor) -> None:
         if not bool(torch.isfinite(value)):
             raise NonFiniteLossError(
-                f"{name} is {float(value)} at update {self.updates + 1}; training stopped "
+                f"{name} is {float(value.detach())} at update {self.updates + 1}; training stopped "
                 f"before the optimizer step (the last checkpoint is the last good state)"
             )
 
@@ -496,6 +496,8 @@ class MADDPG:
         self.actors.load_state_dict(state["actors"])
         if actors_only:
             return
+        # optimizers keep the given tensors as their state: copy so nothing is shared
+        state = copy.deepcopy(dict(state))
         self.critics.load_state_dict(state["critics"])
         self.target_actors.load_state_dict(state["target_actors"])
         self.target_critics.load_state_dict(state["target_critics"])

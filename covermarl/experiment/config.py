@@ -59,8 +59,10 @@ class AlgoConfig:
     """Max gradient norm per network (None = no clipping); 0.5 as in Lowe et al.'s code."""
     gumbel_tau: float = 1.0
     """Temperature of the straight-through Gumbel-softmax (acting and actor loss)."""
-    logit_reg: float = 1e-3
-    """Weight of the mean squared logits added to the actor loss (Lowe et al.'s p_reg)."""
+    logit_reg: float = 1.0
+    """Weight of the mean squared logits added to the actor loss (Lowe et al.'s p_reg). Their
+    1e-3 lets the straight-through actor saturate within a few hundred updates (entropy ~0,
+    greedy coverage below random on 5x5); 1.0 keeps it learning (docs/training.md)."""
     share_parameters: bool = False
     """False: one actor and one critic per agent (paper). True: one shared actor and one
     shared critic with an agent-id one-hot input (much faster on CPU)."""
@@ -104,7 +106,8 @@ class ReplayConfig:
     capacity: int = 100_000
     """Transitions kept (one transition = one env step of all k agents)."""
     batch_size: int = 128
-    """Transitions per update (for recurrent actors: windows per update)."""
+    """Loss-carrying transitions per update; recurrent actors draw ceil(batch_size / seq_len)
+    windows of burn_in + seq_len steps."""
     prioritized: bool = False
     """Proportional prioritized replay (PER) on the critics' TD errors."""
     alpha: float = 0.6

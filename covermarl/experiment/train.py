@@ -208,6 +208,14 @@ class Trainer:
         return UniformSampler(self.storage)
 
     @property
+    def batch_items(self) -> int:
+        """Items drawn per update: `batch_size` transitions, or for recurrent actors
+        `ceil(batch_size / seq_len)` windows, so one update trains on about `batch_size`
+        loss-carrying steps either way (see docs/training.md)."""
+        rc = self.config.replay
+        return -(-rc.batch_size // rc.seq_len) if self.config.recurrent else rc.batch_size
+
+    @property
     def replay_ready(self) -> bool:
         """Enough stored transitions to learn (after a resume without replay: refilled)."""
         rc, tc = self.config.replay, self.config.train
@@ -256,8 +264,7 @@ class Trainer:
     # ------------------------------------------------------------------ learning
     def sample_batch(self) -> tuple[Batch, Any]:
         """Draw a replay batch and turn it into tensors (time first)."""
-        bs = self.config.replay.batch_size
-        sb = self.sampler.sample(bs, self.rng)
+        sb = self.sampler.sample(self.batch_items, self.rng)
         data = self.storage.gather(sb.t_idx, sb.e_idx)
         dev = self.learner.device
         seq = self.config.recurrent

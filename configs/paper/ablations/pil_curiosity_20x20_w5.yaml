@@ -1,0 +1,41 @@
+# Ablation: the PIL MADDPG baseline (maddpg_pil_20x20_w5) plus the curiosity reward
+# (paper Fig. 4c/4d shows 'our framework with PIL').
+env:
+  height: 20
+  width: 20
+  n_static_obstacles: 40
+  map_generator: random
+  n_agents: 5
+  n_dynamic_obstacles: 4
+  max_steps: 140
+  observation: pil
+  window: 5
+algo:
+  gamma: 0.95
+  tau: 0.01
+  actor_lr: 0.0005
+  critic_lr: 0.001
+  share_parameters: false
+model:
+  actor: mlp
+  critic: mlp
+replay:
+  capacity: 100000
+  batch_size: 128
+  prioritized: false
+curiosity:
+  enabled: true
+  alpha_curiosity: 0.1
+  lr: 0.001
+  embed_dim: 64
+train:
+  episodes: 5000
+  num_envs: 8
+  warmup_steps: 1000
+  updates_per_step: 0.5
+  eval_every: 250
+  eval_episodes: 20
+  checkpoint_every: 250
+  seed: 0
+eval:
+  episodes: 100

@@ -1,0 +1,185 @@
+"""Checkpoints: save -> load actions, exact resume, corrupt/mismatched files, NaN stop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+
+from covermarl.algos.maddpg import MADDPG, NonFiniteLossError
+from covermarl.env.core import CoverageCore
+from covermarl.experiment.checkpoint import CheckpointError, load_policy, read_checkpoint
+from covermarl.experiment.config import ExperimentConfig
+from covermarl.experiment.train import Trainer, train
+
+torch.set_num_threads(1)
+
+
+def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
+    """A seconds-fast config: 4x4 open grid, 2 agents, 8-step episodes, tiny MLPs."""
+    base: dict[str, Any] = {
+        "env": {"height": 4, "width": 4, "n_static_obstacles": 0, "n_agents": 2,
+                "n_dynamic_obstacles": 0, "max_steps": 8, "observation": "pil", "window": 3},
+        "model": {"actor_hidden": [16], "critic_hidden": [16]},
+        "replay": {"capacity": 2000, "batch_size": 16},
+        "train": {"episodes": 8, "num_envs": 2, "warmup_steps": 20, "updates_per_step": 2,
+                  "eval_every": 0, "eval_episodes": 2, "checkpoint_every": 4,
+                  "save_replay": True, "log_every": 5},
+        "eval": {"episodes": 2},
+    }  # fmt: skip
+    for name, values in sections.items():
+        base[name] = {**base.get(name, {}), **values}
+    return ExperimentConfig.from_dict(base)
+
+
+FULL = {
+    "env": {"observation": "etr"},
+    "model": {"actor": "cnn_lstm", "critic": "cnn"},
+    "replay": {"prioritized": True, "seq_len": 3, "burn_in": 2, "beta_steps": 50},
+    "curiosity": {"enabled": True, "alpha_curiosity": 0.5},
+    "train": {"updates_per_step": 1},
+}
+
+
+def all_params(learner: MADDPG) -> dict[str, torch.Tensor]:
+    return {
+        f"{name}.{k}": v.detach().clone()
+        for name, net in learner.networks().items()
+        for k, v in net.state_dict().items()
+    }
+
+
+def run_train(cfg: ExperimentConfig, out: Path, episodes: int, resume: bool = False) -> None:
+    train(cfg, out, resume=resume, episodes=episodes, progress=False, tensorboard=False,
+          final_eval=False)  # fmt: skip
+
+
+def learner_from(path: Path) -> MADDPG:
+    data = read_checkpoint(path)
+    tr = Trainer(data["config_obj"], path.parent, progress=False, tensorboard=False)
+    tr.restore(path)
+    return tr.learner
+
+
+@pytest.mark.parametrize("sections", [{}, FULL], ids=["mlp_uniform", "lstm_per_curiosity"])
+def test_resume_equals_uninterrupted_run(tmp_path: Path, sections: dict[str, Any]) -> None:
+    cfg = tiny(**sections)
+    run_train(cfg, tmp_path / "whole", episodes=16)
+    run_train(cfg, tmp_path / "split", episodes=8)
+    half = learner_from(tmp_path / "split" / "last.pt")
+    run_train(cfg, tmp_path / "split", episodes=16, resume=True)
+    a = learner_from(tmp_path / "whole" / "last.pt")
+    b = learner_from(tmp_path / "split" / "last.pt")
+    assert a.updates == b.updates > half.updates > 0
+    pa, pb = all_params(a), all_params(b)
+    assert pa.keys() == pb.keys()
+    for key in pa:
+        assert torch.equal(pa[key], pb[key]), key
+    da, db = (
+        read_checkpoint(tmp_path / "whole" / "last.pt"),
+        read_checkpoint(tmp_path / "split" / "last.pt"),
+    )
+    assert da["trainer"]["env_steps"] == db["trainer"]["env_steps"]
+    if sections:
+        np.testing.assert_array_equal(
+            da["sampler"]["per"]["leaves"], db["sampler"]["per"]["leaves"]
+        )
+        assert "curiosity" in da["learner"]
+
+
+def test_save_load_gives_bit_identical_actions(tmp_path: Path) -> None:
+    cfg = tiny(**FULL)
+    run_train(cfg, tmp_path / "run", episodes=8)
+    learner = learner_from(tmp_path / "run" / "last.pt")
+    policy_a = learner.policy(greedy=True)
+    policy_b, env_cfg = load_policy(tmp_path / "run" / "last.pt")
+    assert env_cfg == cfg.env
+    core_a, core_b = CoverageCore(cfg.env, 3), CoverageCore(cfg.env, 3)
+    obs_a, obs_b = core_a.reset(5), core_b.reset(5)
+    for _ in range(20):  # spans episode ends: hidden states reset at obs.first
+        act_a = policy_a.act(obs_a, core_a.world)
+        act_b = policy_b.act(obs_b, core_b.world)
+        np.testing.assert_array_equal(act_a, act_b)
+        obs_a, obs_b = core_a.step(act_a).obs, core_b.step(act_b).obs
+
+
+def test_run_folder_loads_best_checkpoint(tmp_path: Path) -> None:
+    cfg = tiny(train={"eval_every": 4})
+    run_train(cfg, tmp_path / "run", episodes=8)
+    assert (tmp_path / "run" / "best.pt").is_file()
+    policy, _ = load_policy(tmp_path / "run")
+    assert policy.name.endswith("best.pt")
+
+
+def test_corrupt_and_foreign_checkpoints_raise(tmp_path: Path) -> None:
+    cfg = tiny()
+    run_train(cfg, tmp_path / "run", episodes=4)
+    good = (tmp_path / "run" / "last.pt").read_bytes()
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(good[: len(good) // 2])
+    with pytest.raises(CheckpointError, match="cannot read"):
+        load_policy(bad)
+    bad.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError):
+        load_policy(bad)
+    torch.save({"weights": torch.zeros(3)}, bad)
+    with pytest.raises(CheckpointError, match="not a covermarl"):
+        load_policy(bad)
+    with pytest.raises(CheckpointError, match="not found"):
+        load_policy(tmp_path / "missing.pt")
+
+
+def test_mismatched_checkpoint_raises(tmp_path: Path) -> None:
+    cfg = tiny()
+    run_train(cfg, tmp_path / "run", episodes=4)
+    other = tiny(model={"actor_hidden": [8]})
+    with pytest.raises(CheckpointError, match=r"model\.actor_hidden"):
+        run_train(other, tmp_path / "run", episodes=8, resume=True)
+    # a checkpoint whose stored networks do not fit its stored config
+    data = torch.load(tmp_path / "run" / "last.pt", weights_only=False)
+    data["config"]["model"]["actor_hidden"] = [8]
+    torch.save(data, tmp_path / "swapped.pt")
+    with pytest.raises(CheckpointError, match="does not match"):
+        load_policy(tmp_path / "swapped.pt")
+
+
+def test_nan_loss_stops_training_and_keeps_last_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    cfg = tiny()
+    run_train(cfg, tmp_path / "run", episodes=4)
+    before = (tmp_path / "run" / "last.pt").read_bytes()
+    original = MADDPG.update
+
+    def poisoned(self: MADDPG, batch: Any) -> Any:
+        batch.reward = batch.reward * float("nan")
+        return original(self, batch)
+
+    monkeypatch.setattr(MADDPG, "update", poisoned)
+    with pytest.raises(NonFiniteLossError, match="critic_loss"):
+        run_train(cfg, tmp_path / "run", episodes=8, resume=True)
+    assert (tmp_path / "run" / "last.pt").read_bytes() == before
+    policy, _ = load_policy(tmp_path / "run" / "last.pt")
+    assert policy is not None
+    assert "critic_loss" in (tmp_path / "run" / "run.log").read_text()
+
+
+def test_fresh_run_refuses_an_existing_run_folder(tmp_path: Path) -> None:
+    cfg = tiny()
+    run_train(cfg, tmp_path / "run", episodes=2)
+    with pytest.raises(FileExistsError):
+        run_train(cfg, tmp_path / "run", episodes=2)
+
+
+def test_resume_without_replay_refills_and_keeps_beta(tmp_path: Path) -> None:
+    cfg = tiny(train={"save_replay": False}, replay={"prioritized": True, "beta_steps": 40})
+    run_train(cfg, tmp_path / "run", episodes=8)
+    data = read_checkpoint(tmp_path / "run" / "last.pt")
+    assert data["storage"] is None
+    tr = Trainer(cfg, tmp_path / "run", progress=False, tensorboard=False)
+    tr.restore(tmp_path / "run" / "last.pt")
+    assert len(tr.storage) == 0 and not tr.replay_ready
+    assert tr.sampler.step == data["sampler"]["step"] > 0
