@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from covermarl.env import observations as O
 from covermarl.env import rewards as R
@@ -18,6 +19,16 @@ from covermarl.env.maps import generate_static, sample_starts
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
 
 _BATTERY_EPS = 1e-9
+
+
+def _row_sum(x: np.ndarray) -> np.ndarray:
+    """(E,k) -> (E,) int64 sum over agents; column adds beat a short-axis reduction."""
+    if x.shape[1] > 8:
+        return x.sum(-1, dtype=np.int64)
+    out = x[:, 0].astype(np.int64)
+    for j in range(1, x.shape[1]):
+        out += x[:, j]
+    return out
 
 
 class EnvStateError(RuntimeError):
@@ -123,6 +134,7 @@ class CoverageCore:
         self._state_shift = (np.arange(e, dtype=np.int64) * 4 * h * w)[:, None]  # (E,1)
         self._delta_pad = ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1]  # (5,)
         self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
+        self._d_row, self._d_col = ACTION_DELTAS[:, 0].copy(), ACTION_DELTAS[:, 1].copy()
         self._agent_ids = np.arange(1, k + 1, dtype=np.uint8)
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
         # scratch cells for the duplicate-target check: E*Hp*Wp canvas cells + one per agent
@@ -141,10 +153,28 @@ class CoverageCore:
         # overlap penalty per V (a cell gains at most one visit per step: V <= 1 + max_steps)
         self._overlap_lut = R.overlap_table(config.max_steps + 2, config)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
+        self._state_shift_agents = np.repeat(self._state_shift[:, 0], k)  # (E*k,)
+        self._flat_agents = np.arange(e * k)
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
         self._dyn_pad = np.zeros((e, m), dtype=np.int64)
+        # every walk choice of the episode, (E, max_steps + 1, m) int8, drawn at its start
+        self._dyn_choice = np.zeros((e, config.max_steps + 1, m), dtype=np.int8)
         self._derived_for: World | None = None  # the World the derived arrays describe
+        self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
+        self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
+        self._window_shift = p * wp + p
+        # state-grid cells holding agents / obstacles now, so a refresh only clears those
+        self._written_agents = np.zeros((e, k), dtype=np.int64)
+        self._written_dyn = np.zeros((e, m), dtype=np.int64)
+        # the 5 mask bytes of each plain cell packed in one uint64: one gather per agent
+        self._move_bits = np.zeros(e * h * w, dtype=np.uint64)
+        # normalised (row, col) of each plain cell as one complex64 (two float32s)
+        rows_f = np.arange(h, dtype=np.float32)[:, None] / self._scale[0]
+        cols_f = np.arange(w, dtype=np.float32)[None, :] / self._scale[1]
+        lut = np.empty((h, w, 2), dtype=np.float32)
+        lut[..., 0], lut[..., 1] = rows_f, cols_f
+        self._pos_lut = lut.reshape(-1).view(np.complex64)  # (H*W,)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -210,6 +240,21 @@ class CoverageCore:
         self._state[sel, 2] = w.static[sel]
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
+        self._state[sel, :2] = 0
+        self._written_agents[sel] = 0  # cell 0 of env 0's agent channel: clearing is harmless
+        self._written_dyn[sel] = 0
+        packed = np.zeros((*self._move_ok[sel].shape[:3], 8), dtype=np.uint8)
+        packed[..., :5] = self._move_ok[sel]
+        self._move_bits.reshape(self.num_envs, -1)[sel] = packed.view(np.uint64).reshape(
+            packed.shape[0], -1
+        )
+        m = dp.shape[1]
+        if m:
+            steps = np.arange(self.config.max_steps + 1)[None, :, None]
+            keys = self._dyn_keys[sel][:, None, None]
+            j = np.arange(m, dtype=np.uint64)[None, None, :]
+            u = hrng.hash_u64(keys, steps, j)  # the same hash as `dynamic_choices`
+            self._dyn_choice[sel] = (u % np.uint64(5)).astype(np.int8)
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -245,6 +290,9 @@ class CoverageCore:
         agent_terminated = ~w.alive | terminated[:, None]
         coverage = w.coverage.astype(np.float64)
 
+        reward = terms[..., 0] + terms[..., 1]  # (E,k), summed left to right as np.sum does
+        reward += terms[..., 2]
+        reward += terms[..., 3]
         self._first[:] = False
         obs = self.observe()
         done = terminated | truncated
@@ -261,7 +309,7 @@ class CoverageCore:
             obs=obs,
             final_obs=final_obs,
             done_idx=done_idx,
-            reward=terms.sum(-1, dtype=np.float32),
+            reward=reward,
             reward_terms=terms,
             terminated=terminated,
             truncated=truncated,
@@ -283,13 +331,13 @@ class CoverageCore:
             raise ValueError(f"actions must have shape (E, k) = {(e, k)}, got {a.shape}")
         if not np.issubdtype(a.dtype, np.integer):
             raise TypeError(f"actions must be integers, got dtype {a.dtype}")
-        if a.size and (a.min() < 0 or a.max() > NOOP):
+        a = a.astype(np.int64, copy=False)
+        if (a.view(np.uint64) > NOOP).any():  # negative actions wrap to huge values
             bad = np.argwhere((a < 0) | (a > NOOP))[0]
             raise ValueError(
                 f"action {int(a[tuple(bad)])} of env {bad[0]} agent_{bad[1]} is outside 0..4"
             )
-        a = a.astype(np.int64, copy=False)
-        allowed = mask.reshape(-1, 5)[np.arange(e * k), a.ravel()].reshape(e, k)
+        allowed = mask.reshape(-1)[5 * self._flat_agents + a.reshape(-1)].reshape(e, k)
         if not all_running:
             allowed |= ~running[:, None]
         if not allowed.all():
@@ -309,23 +357,49 @@ class CoverageCore:
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        choice = dynamic_choices(self._dyn_keys, w.t, m)  # (E,m) in 0..4, 4 = stay
-        step_pad = self._delta_pad[choice]  # (E,m)
+        e = self.num_envs
+        choice = self._dyn_choice[np.arange(e), np.minimum(w.t, self.config.max_steps)]  # (E,m)
+        old = self._dyn_pad
+        new = old + self._delta_pad[choice]  # (E,m) padded cells
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
-        moved = np.zeros(choice.shape, dtype=bool)
-        for j in range(m):
-            old = self._dyn_pad[:, j]
-            new = old + step_pad[:, j]
-            # a free, unoccupied target; staying (new == old) reads DYNAMIC, so never "ok"
-            ok = (cf[3 * new + O.OCC] == 0) & (cf[3 * new + O.STATIC] == 0)
-            if not all_running:
-                ok &= running
-            cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
-            tgt = np.where(ok, new, old)
-            cf[3 * tgt + O.OCC] = O.DYNAMIC
-            self._dyn_pad[:, j] = tgt
-            moved[:, j] = ok
-        w.dyn_pos += ACTION_DELTAS[np.where(moved, choice, NOOP)]
+        # a free, unoccupied target; staying (new == old) reads DYNAMIC, so never "ok"
+        ok = (cf[3 * new + O.OCC] == 0) & (cf[3 * new + O.STATIC] == 0)
+        if not all_running:
+            ok &= running[:, None]
+        # Deciding all obstacles at once equals the in-order walk unless a later obstacle
+        # targets an earlier one's cell or target; those envs take the sequential path.
+        if m > 1:
+            seq = np.zeros(e, dtype=bool)
+            for j in range(1, m):
+                for i in range(j):
+                    seq |= (new[:, j] == old[:, i]) | (new[:, j] == new[:, i])
+            if seq.any():
+                rows = np.flatnonzero(seq)
+                ok[rows] = self._walk_in_order(rows, new[rows], running[rows])
+        cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
+        tgt = np.where(ok, new, old)
+        cf[3 * tgt + O.OCC] = O.DYNAMIC
+        self._dyn_pad[...] = tgt
+        took = np.where(ok, choice, NOOP)
+        w.dyn_pos[..., 0] += self._d_row[took]
+        w.dyn_pos[..., 1] += self._d_col[took]
+
+    def _walk_in_order(self, rows: np.ndarray, new: np.ndarray, running: np.ndarray) -> np.ndarray:
+        """The obstacles of envs `rows` (D,) one after the other, targets new (D,m): which
+        move (D,m) bool. Leaves the canvas as it was (the caller writes the moves)."""
+        cf = self._canvas.reshape(-1)
+        old = self._dyn_pad[rows]
+        ok = np.zeros(new.shape, dtype=bool)
+        for j in range(new.shape[1]):
+            okj = (cf[3 * new[:, j] + O.OCC] == 0) & (cf[3 * new[:, j] + O.STATIC] == 0)
+            okj &= running
+            cf[3 * old[:, j] + O.OCC] = np.where(okj, 0, O.DYNAMIC)
+            cf[3 * np.where(okj, new[:, j], old[:, j]) + O.OCC] = O.DYNAMIC
+            ok[:, j] = okj
+        # undo, so the caller's bulk write starts from the pre-move canvas
+        cf[3 * np.where(ok, new, old) + O.OCC] = 0
+        cf[3 * old + O.OCC] = O.DYNAMIC
+        return ok
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
@@ -344,9 +418,9 @@ class CoverageCore:
         slots = np.where(attempted, tgt, self._own_slot)
         self._scratch[slots] = self._slot_ids
         shared = self._scratch[slots] != self._slot_ids  # a later agent wrote the same cell
-        clash = (attempted & ((occ == O.AGENT) | shared)).any(-1)  # (E,)
-        if clash.any():
-            rows = np.flatnonzero(clash)
+        clash = np.flatnonzero(attempted & ((occ == O.AGENT) | shared))  # flat (E*k) agents
+        if clash.size:
+            rows = np.unique(clash // self.n_agents)
             fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
         moved = attempted & ~fail
         collided = attempted & fail
@@ -358,7 +432,9 @@ class CoverageCore:
             pos.reshape(-1)[moved_idx] = new
             act = actions.reshape(-1)[moved_idx]
             self._agent_plain.reshape(-1)[moved_idx] += self._delta_plain[act]
-            w.agent_pos.reshape(-1, 2)[moved_idx] += ACTION_DELTAS[act]
+            flat_pos = w.agent_pos.reshape(-1)  # (E*k*2) rows and columns interleaved
+            flat_pos[2 * moved_idx] += self._d_row[act]
+            flat_pos[2 * moved_idx + 1] += self._d_col[act]
         return moved, collided, moved_idx
 
     def _resolve_conflicts(
@@ -397,10 +473,12 @@ class CoverageCore:
             cf = self._canvas.reshape(-1)
             cf[3 * self._agent_pad.reshape(-1)[moved_idx] + O.VISITS] = v8
             sf = self._state.reshape(-1)
-            s0 = cells + np.broadcast_to(self._state_shift, moved.shape).reshape(-1)[moved_idx]
+            s0 = cells + self._state_shift_agents[moved_idx]
             sf[s0 + 3 * self._hw] = v8
             sf[s0 + 4 * self._hw] = 1
-            w.covered += ((v_prev == 0) & moved).sum(-1)
+            first_visit = np.zeros(moved.size, dtype=np.uint8)
+            first_visit[moved_idx] = v == 0
+            w.covered += _row_sum(first_visit.reshape(moved.shape))
         return v_prev
 
     def drain_battery(
@@ -439,10 +517,12 @@ class CoverageCore:
         of the envs indexed by `rows`."""
         w, cfg = self.world, self.config
         sel = slice(None) if rows is None else rows
-        canvas, agent_pos = self._canvas[sel], w.agent_pos[sel]
-        n_env, k = agent_pos.shape[:2]
-        etr = O.crop_windows(canvas, agent_pos, self.window, self.pad)
-        pos = agent_pos.astype(np.float32) / self._scale  # (E,k,2)
+        n_env, k = self._agent_pad[sel].shape
+        # the window centred on padded cell g starts at cell g - p*Wp - p (p = z // 2)
+        etr = self._window_view()[self._agent_pad[sel] - self._window_shift]  # (E,k,3,z,z)
+        plain = self._agent_plain[sel]
+        pos_c = self._pos_lut[plain - self._plain_base[sel]]  # (E,k) complex64 = (row, col)
+        pos = pos_c.view(np.float32).reshape(n_env, k, 2)  # row/(H-1), col/(W-1)
         cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
         if cfg.battery_capacity is None:
             batt = np.ones((n_env, k), dtype=np.float32)
@@ -453,7 +533,7 @@ class CoverageCore:
         else:
             grid = etr
             vector = np.empty((n_env, k, 4), dtype=np.float32)
-            vector[..., :2] = pos
+            vector.view(np.complex64)[..., 0] = pos_c
             vector[..., 2] = cov[:, None]
             vector[..., 3] = batt
         state_vector = np.empty((n_env, 2 + 3 * k), dtype=np.float32)
@@ -462,8 +542,9 @@ class CoverageCore:
         per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
         per_agent[..., :2] = pos
         per_agent[..., 2] = batt
-        plain = self._agent_plain[sel]
-        mask = self._move_ok.reshape(-1, 5)[plain]  # (E,k,5)
+        bits = self._move_bits[plain]  # (E,k) uint64, bytes 0-4 = the 5 mask entries
+        mask = np.ascontiguousarray(bits.view(np.uint8).reshape(n_env, k, 8)[..., :5])
+        mask = mask.view(bool)  # (E,k,5)
         if cfg.battery_capacity is not None:
             mask &= w.alive[sel][..., None]
             mask[..., NOOP] = True
@@ -476,20 +557,36 @@ class CoverageCore:
             first=self._first[sel].copy(),
         )
 
+    def _window_view(self) -> np.ndarray:
+        """(N,3,z,z) read-only strided view of the canvas: entry g is the window whose
+        centre is padded cell g (rebuilt when the canvas array was replaced)."""
+        if self._view_of is not self._canvas:
+            c, z = self._canvas, self.window
+            wp = c.shape[2]
+            n = c.shape[0] * c.shape[1] * wp - (z - 1) * (wp + 1)  # windows inside the buffer
+            self._view = as_strided(
+                c.reshape(-1), shape=(n, 3, z, z), strides=(3, 1, 3 * wp, 3), writeable=False
+            )
+            self._view_of = c
+        return self._view
+
     def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
         """(E,5,H,W) uint8 global state: channels 2-4 are kept up to date, the agent and
         obstacle channels are written here."""
         w, st = self.world, self._state
         sf = st.reshape(-1)
-        shift = self._state_shift
         sel = slice(None) if rows is None else rows
-        st[sel, :2] = 0
-        shift = shift[sel]
-        agents = self._agent_plain[sel]
+        shift = self._state_shift[sel]
+        sf[self._written_agents[sel]] = 0
+        sf[self._written_dyn[sel]] = 0
+        agents = self._agent_plain[sel] + shift
         dyn_pos = w.dyn_pos[sel]
         dyn = self._plain_base[sel] + dyn_pos[..., 0] * self.width + dyn_pos[..., 1]
-        sf[agents + shift] = self._agent_ids
-        sf[dyn + shift + self._hw] = 1
+        dyn += shift + self._hw
+        sf[agents] = self._agent_ids
+        sf[dyn] = 1
+        self._written_agents[sel] = agents
+        self._written_dyn[sel] = dyn
         return st.copy() if rows is None else st[rows]
 
     @property
