@@ -374,6 +374,13 @@ def _cov_cell(res: MethodResult | None) -> str:
     return cell + (f" ({res.n_failed} failed)" if res.n_failed else "")
 
 
+def _diff_cell(res: MethodResult | None, paper: float | None) -> str:
+    """Our mean minus the paper's figure, in percentage points."""
+    if res is None or paper is None or res.n_trials == 0 or math.isnan(res.coverage.mean):
+        return "–"
+    return f"{res.coverage.mean - paper:+.2f}"
+
+
 def render_table1(
     learned: Mapping[str, Mapping[str, MethodResult]],
     planners: Mapping[str, Mapping[str, MethodResult]],
@@ -396,6 +403,8 @@ def render_table1(
         lines.append(f"| {METHOD_LABELS[family]}, paper | " + " | ".join(paper) + " |")
         ours = [_cov_cell(learned[s].get(f"{family}_{s}")) for s in settings]
         lines.append(f"| {METHOD_LABELS[family]}, this code | " + " | ".join(ours) + " |")
+        diff = [_diff_cell(learned[s].get(f"{family}_{s}"), PAPER[family].get(s)) for s in settings]
+        lines.append(f"| {METHOD_LABELS[family]}, this code − paper | " + " | ".join(diff) + " |")
     for name in PLANNERS:
         row = [_cov_cell(planners.get(s, {}).get(name)) for s in settings]
         lines.append(f"| planner: {name} | " + " | ".join(row) + " |")
@@ -576,7 +585,8 @@ def reproduce_table1(
             f"{eval_seed} (env seeds `eval_seeds({eval_seed}, {eval_episodes})`, the same maps "
             "for every method of a setting)",
             f"- machine: {platform.machine()}, {_cpu_count()} CPU cores, {platform.system()}, "
-            f"Python {platform.python_version()}; engine {engine}",
+            f"Python {platform.python_version()}, torch {_torch_version()}; engine {engine}",
+            f"- code: git {_git_commit()}",
             f"- wall clock: {time.perf_counter() - t0:.0f} s"
             + (f"; {n_failed} trial(s) failed (see sweep/trials.json)" if n_failed else ""),
         ]
@@ -591,6 +601,34 @@ def _episodes_of(rec: Mapping[str, Any]) -> int | None:
     res = rec.get("result") or {}
     value = res.get("episodes")
     return int(value) if isinstance(value, int) else None
+
+
+def _torch_version() -> str:
+    import torch
+
+    return str(torch.__version__)
+
+
+def _git_commit() -> str:
+    """The checkout's commit (with `+dirty` for local changes), or `unknown`."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+        )
+        if head.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "covermarl"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+        )
+        return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except OSError:
+        return "unknown"
 
 
 def _cpu_count() -> int:

@@ -106,16 +106,22 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
     assert labels == [
         "MADDPG (PIL), paper",
         "MADDPG (PIL), this code",
+        "MADDPG (PIL), this code − paper",
         "Our approach (ETR), paper",
         "Our approach (ETR), this code",
+        "Our approach (ETR), this code − paper",
         *(f"planner: {p}" for p in PLANNERS),
     ]
     assert all(len(r) == 1 + len(SETTINGS) for r in main)
     assert [float(c) for c in main[0][1:]] == [PAPER["maddpg_pil"][s] for s in SETTINGS]
-    assert [float(c) for c in main[2][1:]] == [PAPER["ours_etr"][s] for s in SETTINGS]
-    for row in main:
-        for cell in row[1:]:
-            assert re.fullmatch(r"\d+\.\d\d( ± \d+\.\d\d)?", cell), (row[0], cell)
+    assert [float(c) for c in main[3][1:]] == [PAPER["ours_etr"][s] for s in SETTINGS]
+    for i, row in enumerate(main):
+        for j, cell in enumerate(row[1:]):
+            if i in (2, 5):  # this code - paper, in points
+                mine = float(main[i - 1][j + 1].split(" ")[0])
+                assert float(cell) == pytest.approx(mine - float(main[i - 2][j + 1]), abs=0.011)
+            else:
+                assert re.fullmatch(r"\d+\.\d\d( ± \d+\.\d\d)?", cell), (row[0], cell)
     for s in SETTINGS:
         detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
         n_learned = 3 if s == "10x10_w3" else 2
@@ -133,7 +139,7 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         (out / "planners" / "greedy_10x10_w3" / "seed_0" / "heldout.json").read_text()
     )
     assert [e["seed"] for e in rep["episodes"]] == [e["seed"] for e in planner["episodes"]]
-    cov = float(main[3][1])
+    cov = float(main[4][1])
     assert cov == pytest.approx(rep["summary"]["coverage_pct"]["mean"], abs=0.006)
     # a rerun does no new training
     before = (out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "result.json").stat().st_mtime_ns
@@ -151,3 +157,26 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         t["status"] for t in json.loads((out / "sweep" / "trials.json").read_text())["trials"]
     }
     assert statuses == {"cached"}
+
+
+@pytest.mark.learning
+def test_cli_quick_on_the_paper_configs(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`covermarl reproduce table1 --quick` on the shipped configs (a few minutes on 2 cores)."""
+    pytest.importorskip("covermarl.planners", reason="planners")
+    from covermarl.cli import main
+
+    out = tmp_path / "quick"
+    code = main(["reproduce", "table1", "--quick", "--out", str(out), "--no-progress"])
+    assert code == 0
+    text = (out / "table1.md").read_text()
+    assert text.startswith("# Table 1 reproduction (--quick smoke budget")
+    main_rows = _first_table(text, "## Coverage % on held-out maps (Table 1)")
+    assert len(main_rows) == 6 + len(PLANNERS)
+    assert all(len(r) == 1 + len(SETTINGS) and "–" not in r for r in main_rows)
+    entries = table1_configs()
+    for s in SETTINGS:
+        detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
+        n_learned = sum(1 for e in entries if e.setting == s)
+        assert len(detail) == n_learned + len(PLANNERS)
+        assert all("–" not in row for row in detail)
+    assert "written:" in capsys.readouterr().out
