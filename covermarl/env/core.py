@@ -7,6 +7,7 @@ move_dynamic_obstacles -> resolve_agent_moves -> update_visits -> rewards -> obs
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.lib.stride_tricks import as_strided
@@ -19,6 +20,10 @@ from covermarl.env.maps import generate_static, sample_starts
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
 
 _BATTERY_EPS = 1e-9
+
+
+def _copy(value: Any) -> Any:
+    return value.copy() if isinstance(value, np.ndarray) else value
 
 
 def _row_sum(x: np.ndarray) -> np.ndarray:
@@ -588,6 +593,34 @@ class CoverageCore:
         self._written_agents[sel] = agents
         self._written_dyn[sel] = dyn
         return st.copy() if rows is None else st[rows]
+
+    # ------------------------------------------------------------------ checkpoints
+    _SNAPSHOT = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first", "_move_ok")
+
+    def state_dict(self) -> dict[str, Any]:
+        """A deep copy of everything that determines the future of this core (world, seeds,
+        episode counters, canvas, last observation): `load_state_dict` on a core with the
+        same config and E continues the exact same episode stream."""
+        state: dict[str, Any] = {name: _copy(getattr(self, name)) for name in self._SNAPSHOT}
+        state["world"] = self.world.copy()
+        state["obs"] = None if self._obs is None else self._obs.copy()
+        state["num_envs"] = self.num_envs
+        return state
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a `state_dict()` (same config and num_envs); derived arrays are rebuilt."""
+        if state.get("num_envs") != self.num_envs:
+            raise ValueError(
+                f"state has {state.get('num_envs')} envs, this core has {self.num_envs}"
+            )
+        for name in self._SNAPSHOT:
+            own, new = getattr(self, name), state[name]
+            if isinstance(own, np.ndarray) and own.shape != np.shape(new):
+                raise ValueError(f"state {name} has shape {np.shape(new)}, expected {own.shape}")
+            setattr(self, name, _copy(new))
+        self.world = state["world"].copy()
+        self._obs = None if state["obs"] is None else state["obs"].copy()
+        self._sync_derived()
 
     @property
     def last_obs(self) -> Observation:

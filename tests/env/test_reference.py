@@ -1,0 +1,176 @@
+"""The batched fast paths against a slow, literal reading of the rules (one env, Python
+loops), on crowded maps where conflicts, chains and obstacle interactions are frequent; and
+checkpoints that continue the exact episode stream."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_invariants import random_actions
+
+from covermarl.env import CoverageCore, EnvConfig
+from covermarl.env.core import dynamic_choices
+from covermarl.env.types import ACTION_DELTAS
+
+NOOP = 4
+
+
+def reference_step(
+    static: np.ndarray,
+    agents: list[tuple[int, int]],
+    dyn: list[tuple[int, int]],
+    alive: list[bool],
+    actions: list[int],
+    choices: list[int],
+) -> tuple[list[tuple[int, int]], list[tuple[int, int]], list[bool], list[bool]]:
+    """One step of the rules as the issue words them -> (agents, dyn, moved, collided)."""
+    h, w = static.shape
+    dyn = list(dyn)
+    for j, c in enumerate(choices):  # obstacles first, in index order
+        if c == NOOP:
+            continue
+        r, col = dyn[j][0] + ACTION_DELTAS[c][0], dyn[j][1] + ACTION_DELTAS[c][1]
+        free = 0 <= r < h and 0 <= col < w and not static[r, col]
+        if free and (r, col) not in agents and (r, col) not in dyn:
+            dyn[j] = (int(r), int(col))
+    k = len(agents)
+    attempted = [alive[i] and actions[i] != NOOP for i in range(k)]
+    target = [
+        (agents[i][0] + ACTION_DELTAS[actions[i]][0], agents[i][1] + ACTION_DELTAS[actions[i]][1])
+        if attempted[i]
+        else agents[i]
+        for i in range(k)
+    ]
+    fail = [attempted[i] and target[i] in dyn for i in range(k)]
+    while True:
+        still = [attempted[i] and not fail[i] for i in range(k)]
+        new_fail = []
+        for i in range(k):
+            if not still[i]:
+                continue
+            stayer = any(target[i] == agents[j] and not still[j] for j in range(k) if j != i)
+            contested = any(target[i] == target[j] and still[j] for j in range(i))
+            swap = any(
+                target[i] == agents[j] and target[j] == agents[i] and still[j]
+                for j in range(k)
+                if j != i
+            )
+            if stayer or contested or swap:
+                new_fail.append(i)
+        if not new_fail:
+            break
+        for i in new_fail:
+            fail[i] = True
+    moved = [attempted[i] and not fail[i] for i in range(k)]
+    collided = [attempted[i] and fail[i] for i in range(k)]
+    after = [tuple(int(v) for v in target[i]) if moved[i] else agents[i] for i in range(k)]
+    return after, dyn, moved, collided  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        EnvConfig(
+            height=4,
+            width=5,
+            n_static_obstacles=3,
+            n_agents=6,
+            n_dynamic_obstacles=4,
+            max_steps=25,
+            window=3,
+            battery_capacity=1.0,
+        ),
+        EnvConfig(
+            height=3,
+            width=7,
+            n_static_obstacles=2,
+            n_agents=4,
+            n_dynamic_obstacles=6,
+            max_steps=30,
+            window=5,
+            d_margin=2,
+        ),
+        EnvConfig(
+            height=6,
+            width=4,
+            n_static_obstacles=0,
+            n_agents=8,
+            n_dynamic_obstacles=2,
+            max_steps=20,
+            observation="pil",
+            window=7,
+        ),
+    ],
+)
+def test_fast_paths_equal_the_literal_rules(cfg: EnvConfig) -> None:
+    core = CoverageCore(cfg, num_envs=6)
+    obs = core.reset(17)
+    rng = np.random.default_rng(1)
+    stats = {"collided": 0, "dyn_moves": 0}
+    for _ in range(60):
+        w = core.world
+        static = w.static.copy()
+        before = [
+            ([tuple(p) for p in w.agent_pos[e].tolist()], [tuple(p) for p in w.dyn_pos[e].tolist()])
+            for e in range(core.num_envs)
+        ]
+        alive, t = w.alive.copy(), w.t.copy()
+        choices = dynamic_choices(core._dyn_keys, t, cfg.n_dynamic_obstacles)
+        actions = random_actions(obs.mask, rng)
+        r = core.step(actions)
+        for e in range(core.num_envs):
+            agents, dyn, moved, collided = reference_step(
+                static[e], *before[e], alive[e].tolist(), actions[e].tolist(), choices[e].tolist()
+            )
+            assert r.moved[e].tolist() == moved and r.collided[e].tolist() == collided
+            stats["collided"] += sum(collided)
+            stats["dyn_moves"] += sum(a != b for a, b in zip(dyn, before[e][1], strict=True))
+            if e in r.done_idx:
+                continue  # the world already holds the next episode
+            assert [tuple(p) for p in core.world.agent_pos[e].tolist()] == agents
+            assert [tuple(p) for p in core.world.dyn_pos[e].tolist()] == dyn
+        obs = r.obs
+    assert stats["collided"] > 20 and stats["dyn_moves"] > 20  # the hard cases did happen
+
+
+def trace(core: CoverageCore, steps: int, seed: int) -> list[np.ndarray]:
+    """Rewards, observations and positions of `steps` random steps."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(steps):
+        r = core.step(random_actions(core.last_obs.mask, rng))
+        out += [r.reward, r.obs.grid, r.obs.state_grid, r.obs.mask, core.world.dyn_pos.copy()]
+    return out
+
+
+def test_state_dict_continues_the_episode_stream() -> None:
+    cfg = EnvConfig(
+        height=6,
+        width=6,
+        n_static_obstacles=5,
+        n_agents=3,
+        n_dynamic_obstacles=3,
+        max_steps=15,
+        battery_capacity=1.0,
+    )
+    core = CoverageCore(cfg, num_envs=4)
+    core.reset(5)
+    trace(core, 20, seed=0)
+    snapshot = core.state_dict()
+    expected = trace(core, 25, seed=1)
+    fresh = CoverageCore(cfg, num_envs=4)
+    fresh.load_state_dict(snapshot)
+    got = trace(fresh, 25, seed=1)
+    assert all(np.array_equal(a, b) for a, b in zip(expected, got, strict=True))
+    # the same core rewound from outside, attribute by attribute, as a checkpoint loader
+    # that predates state_dict does (covermarl.experiment.collector): arrays derived from
+    # the world are rebuilt because the World object changed
+    for name in core._SNAPSHOT:
+        value = snapshot[name]
+        setattr(core, name, value.copy() if isinstance(value, np.ndarray) else value)
+    core.world = snapshot["world"].copy()
+    core._obs = snapshot["obs"].copy()
+    again = trace(core, 25, seed=1)
+    assert all(np.array_equal(a, b) for a, b in zip(expected, again, strict=True))
+    with pytest.raises(ValueError, match="4 envs, this core has 2"):
+        CoverageCore(cfg, num_envs=2).load_state_dict(snapshot)
