@@ -119,6 +119,24 @@ class DistanceCache:
         return self._dist
 
 
+def detour_rows(
+    dist: np.ndarray, passable: np.ndarray, dyn: np.ndarray, pos: np.ndarray, agents: np.ndarray
+) -> np.ndarray:
+    """(len(agents),N) int32 distances from the cells of `agents` (indices into pos (k,)) on
+    `passable` (H,W) with the dynamic obstacles `dyn` (N,) and the other agents blocked; where
+    that leaves a cell unreachable, its static distance `dist` (N,N) plus H + W (so reachable
+    targets come first). Used for agents that are blocked, to pick targets they can reach."""
+    shape = passable.shape
+    out = np.empty((len(agents), passable.size), dtype=np.int32)
+    for row, i in enumerate(agents):
+        open_ = passable.ravel() & ~dyn
+        open_[np.delete(pos, i)] = False
+        d = distances_from(open_.reshape(shape), [int(pos[i])])[0]
+        far = np.minimum(dist[pos[i]].astype(np.int64) + sum(shape), UNREACHABLE)
+        out[row] = np.where(d < UNREACHABLE, d, far)
+    return out
+
+
 def assign_targets(cost: np.ndarray, share_when_short: bool = False) -> np.ndarray:
     """Greedy assignment of agents to targets: repeatedly take the cheapest (agent, target)
     pair among unassigned agents and unclaimed targets, so no two agents chase the same target
@@ -223,6 +241,8 @@ def plan_moves(
             if mask[i, a] and free_for(i, cur, int(neighbours[cur, a]))
         ]  # fmt: skip
         choice = -1
+        if t >= 0 and dyn[t]:
+            t = -1  # the target is under a dynamic obstacle: wait for it like an idle agent
         if t < 0:
             # nothing to chase: give room to nearby dynamic obstacles (one trapped in a dead
             # end beside an agent could otherwise never leave the cell it keeps uncovered)
@@ -246,7 +266,7 @@ def plan_moves(
         if best:
             choice = min(best, key=lambda a: (reach[neighbours[cur, a]],
                                               visits[neighbours[cur, a]] > 0, a))  # fmt: skip
-        elif options and not dyn[t] and stuck[i] < _RANDOM_AFTER:
+        elif options and stuck[i] < _RANDOM_AFTER:
             blocked = ~passable | dyn
             for j, p in enumerate(pos):
                 if j != i and not (int(p) in leaving and leaving[int(p)] != cur):

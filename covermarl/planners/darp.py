@@ -23,11 +23,13 @@ makespan is the longest path, not the largest region, `darp_plan` then runs a fe
 rebalancing rounds (each region's path overhead counts as extra load; a round is kept only if
 the longest path gets shorter). Everything is deterministic.
 
-**Execution**: each agent's target is the first cell of its path not covered yet (when a
-dynamic obstacle sits on it, the next uncovered one within `_LOOKAHEAD` path cells, returning
-later); it steps there along a BFS shortest path (one cell when it is the next path cell),
-waiting for or detouring around dynamic obstacles and other agents as in
-`covermarl.planners.greedy`. An
+**Execution**: each agent's target is the first cell of its path not covered yet. While that
+cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
+around the obstacles and agents) the agent heads for the next uncovered obstacle-free path
+cell instead; a cell blocked for more than `_PATIENCE` steps is deferred: the agent goes on
+along its path and returns to its deferred cells, nearest first, when the path is done. It
+steps there along a BFS shortest path (one cell when it is the next path cell), waiting for or
+detouring around dynamic obstacles and other agents as in `covermarl.planners.greedy`. An
 agent whose path is done NoOps (giving room to dynamic obstacles).
 
 Makespan lower bound for any planner: ceil((F - k) / k) steps for F free cells (the k start
@@ -48,6 +50,7 @@ from covermarl.planners._grid import (
     BatchPlanner,
     DistanceCache,
     agent_cells,
+    detour_rows,
     distances_from,
     dynamic_cells,
     plan_moves,
@@ -55,7 +58,7 @@ from covermarl.planners._grid import (
 from covermarl.planners.stc import Cell, stc_path
 
 _NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
-_LOOKAHEAD = 4  # path cells an agent may skip past a dynamic obstacle (and come back to)
+_PATIENCE = 2  # steps an agent waits for a blocked path cell before deferring it
 
 
 def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
@@ -250,6 +253,8 @@ class DarpPlanner(BatchPlanner):
         self._flat: list[list[np.ndarray]] = []  # paths as flat cells
         self._ptr = np.zeros((0, env_config.n_agents), dtype=np.int64)
         self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
+        self._wait = np.zeros((0, env_config.n_agents), dtype=np.int64)  # blocked steps
+        self._deferred: list[list[list[int]]] = []  # path cells put off until the end
 
     def _resize(self, num_envs: int) -> None:
         super()._resize(num_envs)
@@ -260,6 +265,8 @@ class DarpPlanner(BatchPlanner):
         self._flat = [[np.zeros(0, dtype=np.int64) for _ in range(k)] for _ in range(num_envs)]
         self._ptr = np.zeros((num_envs, k), dtype=np.int64)
         self._stuck = np.zeros((num_envs, k), dtype=np.int64)
+        self._wait = np.zeros((num_envs, k), dtype=np.int64)
+        self._deferred = [[[] for _ in range(k)] for _ in range(num_envs)]
 
     def _reset_env(self, e: int, obs: Observation, world: World) -> None:
         static, starts = world.static[e], world.agent_pos[e]
@@ -272,6 +279,8 @@ class DarpPlanner(BatchPlanner):
         ]
         self._ptr[e] = 0
         self._stuck[e] = 0
+        self._wait[e] = 0
+        self._deferred[e] = [[] for _ in range(self.config.n_agents)]
 
     def regions(self, e: int) -> np.ndarray:
         """(H,W) int64 copy of env e's division: agent index per free cell, -1 on obstacles."""
@@ -287,6 +296,53 @@ class DarpPlanner(BatchPlanner):
         if not 0 <= e < self.num_envs:
             raise IndexError(f"env {e} out of range: the planner has seen {self.num_envs} envs")
 
+    def _next_target(
+        self,
+        e: int,
+        i: int,
+        dist: np.ndarray,
+        passable: np.ndarray,
+        dyn: np.ndarray,
+        pos: np.ndarray,
+        visits: np.ndarray,
+    ) -> int:
+        """Flat target cell of agent i in env e (-1: nothing left): the next uncovered cell of
+        its path, or while that is blocked the next free one after it; a cell blocked for more
+        than `_PATIENCE` steps is deferred until the path is done (see the module docstring)."""
+        path, p = self._flat[e][i], int(self._ptr[e, i])
+        deferred = self._deferred[e][i]
+        while p < len(path) and visits[path[p]] > 0:
+            p += 1
+        target = -1
+        if p < len(path):
+            cell = int(path[p])
+            blocked = bool(dyn[cell])
+            if not blocked and self._stuck[e, i] > 0:
+                row = detour_rows(dist, passable, dyn, pos, np.array([i]))[0]
+                blocked = bool(row[cell] > dist[pos[i], cell])  # no way round the blockers
+            self._wait[e, i] = self._wait[e, i] + 1 if blocked else 0
+            if self._wait[e, i] > _PATIENCE:
+                deferred.append(cell)
+                self._wait[e, i] = 0
+                p += 1
+                while p < len(path) and visits[path[p]] > 0:
+                    p += 1
+                blocked = False
+            target = int(path[p]) if p < len(path) else -1
+            if blocked:
+                # meanwhile cover the next path cells free of obstacles
+                later = path[p + 1 :]
+                ok = np.flatnonzero((visits[later] == 0) & ~dyn[later])
+                if ok.size:
+                    target = int(later[ok[0]])
+        self._ptr[e, i] = p
+        if target < 0 and deferred:
+            deferred[:] = [c for c in deferred if visits[c] == 0]
+            if deferred:
+                free = [c for c in deferred if not dyn[c]] or deferred
+                target = min(free, key=lambda c: (int(dist[pos[i], c]), c))
+        return target
+
     def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
         passable = ~world.static[e]
         dead = ~world.alive[e]
@@ -296,20 +352,11 @@ class DarpPlanner(BatchPlanner):
         k = self.config.n_agents
         dyn = dynamic_cells(world, e)
         targets = np.full(k, -1, dtype=np.int64)
+        pos = agent_cells(world, e)
         for i in range(k):
-            path, p = self._flat[e][i], int(self._ptr[e, i])
-            while p < len(path) and visits[path[p]] > 0:
-                p += 1
-            self._ptr[e, i] = p
-            # a dynamic obstacle on the next cell: cover the following ones meanwhile
-            q = p
-            while q < len(path) and (visits[path[q]] > 0 or dyn[path[q]]) and q < p + _LOOKAHEAD:
-                q += 1
-            if q < len(path) and (visits[path[q]] > 0 or dyn[path[q]]):
-                q = p
-            if q < len(path) and world.alive[e, i]:
-                targets[i] = path[q]
+            if world.alive[e, i]:
+                targets[i] = self._next_target(e, i, dist, passable, dyn, pos, visits)
         return plan_moves(
-            dist, self.neighbours, passable, agent_cells(world, e), targets, obs.mask[e],
-            dyn, visits, self._stuck[e], self.rng,
+            dist, self.neighbours, passable, pos, targets, obs.mask[e], dyn, visits,
+            self._stuck[e], self.rng,
         )  # fmt: skip

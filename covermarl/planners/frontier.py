@@ -95,10 +95,10 @@ class FrontierPlanner(GreedyPlanner):
         dyn[hidden[:, 0] * w + hidden[:, 1]] = False
         return dyn
 
-    def _assign(self, dist: np.ndarray, pos: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    def _assign(self, dist: np.ndarray, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
         """Burgard-style matching: after each pair is fixed, targets within `spread_radius`
         of the taken target cost the remaining agents more (see the module docstring)."""
-        cost = self._costs(dist, pos, cand)
+        cost = self._costs(rows, cand)
         k = cost.shape[0]
         out = np.full(k, -1, dtype=np.int64)
         c = cost.copy()

@@ -6,7 +6,9 @@ current cells of the dynamic obstacles (`world.dyn_pos`); not their future moves
 
 Each step: the uncovered free cells (V_tot = 0) are the targets; agents are matched to targets
 by repeatedly taking the shortest (agent, target) BFS distance among unmatched agents and
-unclaimed targets (no two agents chase one cell while another is left); then each agent takes
+unclaimed targets (no two agents chase one cell while another is left; an agent blocked on the
+previous step measures around dynamic obstacles and agents, so it turns to targets it can
+reach); then each agent takes
 one step along a shortest path, around cells held by dynamic obstacles and other agents (see
 `covermarl.planners._grid.plan_moves`, which also predicts the core's conflict rules so the
 agents never collide with each other). Agents whose battery is empty stay as obstacles and are
@@ -25,6 +27,7 @@ from covermarl.planners._grid import (
     DistanceCache,
     agent_cells,
     assign_targets,
+    detour_rows,
     dynamic_cells,
     plan_moves,
 )
@@ -66,15 +69,17 @@ class GreedyPlanner(BatchPlanner):
         """(N,) bool cells of the dynamic obstacles the planner knows about."""
         return dynamic_cells(world, e)
 
-    def _costs(self, dist: np.ndarray, pos: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """(k,T) float cost of sending each agent at `pos` (k,) to each target `cand` (T,)."""
-        d = dist[pos][:, cand].astype(np.float64)
+    def _costs(self, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """(k,T) float cost of sending each agent to each target `cand` (T,), from its
+        distance row (k,N)."""
+        d = rows[:, cand].astype(np.float64)
         d[d >= UNREACHABLE] = np.inf
         return d
 
-    def _assign(self, dist: np.ndarray, pos: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """(k,) int64 index into `cand` per agent (-1 none)."""
-        return assign_targets(self._costs(dist, pos, cand))
+    def _assign(self, dist: np.ndarray, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
+        """(k,) int64 index into `cand` per agent (-1 none); rows (k,N) the agents'
+        distances, dist (N,N) all pairs."""
+        return assign_targets(self._costs(rows, cand))
 
     # --- one env -------------------------------------------------------------------------
     def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
@@ -90,7 +95,13 @@ class GreedyPlanner(BatchPlanner):
         targets = np.full(k, -1, dtype=np.int64)
         active = np.flatnonzero(world.alive[e] & obs.mask[e, :, :4].any(-1))
         if cand.size and active.size:
-            pick = self._assign(dist, pos[active], cand)
+            rows = dist[pos[active]]  # (k',N)
+            # an agent blocked last step picks among targets it can reach around the others
+            blocked = np.flatnonzero(self._stuck[e, active] > 0)
+            if blocked.size:
+                rows = rows.copy()
+                rows[blocked] = detour_rows(dist, passable, dyn, pos, active[blocked])
+            pick = self._assign(dist, rows, cand)
             targets[active] = np.where(pick >= 0, cand[pick], -1)
         visits = world.visits[e].ravel()
         return plan_moves(

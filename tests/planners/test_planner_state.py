@@ -59,6 +59,23 @@ def test_batch_size_change_and_seeding(name: str) -> None:
         assert np.take_along_axis(obs.mask, out[..., None], -1).all()
 
 
+@pytest.mark.parametrize("name", PLANNERS)
+def test_same_seed_same_episode(name: str) -> None:
+    cfg = EnvConfig(height=8, width=8, n_static_obstacles=8, n_agents=3, n_dynamic_obstacles=2,
+                    max_steps=30)  # fmt: skip
+    runs = []
+    for _ in range(2):
+        core = CoverageCore(cfg, 3)
+        obs = core.reset(12)
+        planner = make_planner(name, cfg, seed=5)
+        acts = []
+        for _ in range(45):  # crosses an auto-reset
+            acts.append(planner.act(obs, core.world))
+            obs = core.step(acts[-1]).obs
+        runs.append(np.stack(acts))
+    assert np.array_equal(runs[0], runs[1])
+
+
 def test_world_and_observation_batches_must_agree() -> None:
     cfg = EnvConfig(height=5, width=5, n_static_obstacles=2, n_agents=1)
     small, big = CoverageCore(cfg, 1), CoverageCore(cfg, 2)
