@@ -20,8 +20,9 @@ UNREACHABLE = 1 << 20
 """Distance of cells that cannot be reached (large, so sums stay exact in int32/int64)."""
 
 MOVES = tuple(range(4))
-_RANDOM_AFTER = 3  # blocked steps before an agent takes a random free step
 """The four move actions (Up, Down, Left, Right); NoOp is `NOOP`."""
+
+_RANDOM_AFTER = 3  # blocked steps before an agent takes a random free step
 
 
 def neighbour_table(height: int, width: int) -> np.ndarray:
@@ -68,13 +69,11 @@ def distances_from(passable: np.ndarray, sources: Sequence[int] | np.ndarray) ->
 def all_pairs_distances(passable: np.ndarray) -> np.ndarray:
     """(N,N) int32 BFS distances between all cells of `passable` (H,W) bool; rows and
     columns of impassable cells are `UNREACHABLE` (their diagonal too)."""
-    n = passable.size
     d = csgraph.shortest_path(grid_graph(passable), method="D", directed=False, unweighted=True)
     out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
     blocked = ~passable.ravel()
     out[blocked, :] = UNREACHABLE
     out[:, blocked] = UNREACHABLE
-    assert out.shape == (n, n)
     return out
 
 
@@ -112,7 +111,7 @@ class DistanceCache:
 
     def get(self, passable: np.ndarray) -> np.ndarray:
         """(N,N) int32 all-pairs distances over `passable` (H,W) bool."""
-        key = np.packbits(passable).tobytes() + bytes(passable.shape)
+        key = np.packbits(passable).tobytes() + str(passable.shape).encode()
         if self._dist is None or key != self._key:
             self._dist = all_pairs_distances(passable)
             self._key = key
@@ -181,10 +180,14 @@ def plan_moves(
     """One env's actions (k,) int64 taking each agent one step towards its target.
 
     dist (N,N) int32 distances on the planner's map; neighbours (N,4) from `neighbour_table`;
-    passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 = none,
-    NoOp); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
+    passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 =
+    none); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
     visits (N,) int (prefers uncovered cells between equal steps); stuck (k,) int64 consecutive
     blocked steps per agent, updated in place; rng for the last-resort random step.
+
+    An agent without a target (or whose target a dynamic obstacle holds) stays, except that it
+    steps aside when it stands on every shortest step of another agent, and steps away from a
+    dynamic obstacle within 2 cells (one trapped in a dead end could otherwise never leave).
 
     The core's conflict rules are predicted so agents never collide with each other: agents
     are decided in index order (a lower index wins a contested cell), a move never enters a

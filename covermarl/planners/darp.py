@@ -319,7 +319,7 @@ class DarpPlanner(BatchPlanner):
             blocked = bool(dyn[cell])
             if not blocked and self._stuck[e, i] > 0:
                 row = detour_rows(dist, passable, dyn, pos, np.array([i]))[0]
-                blocked = bool(row[cell] > dist[pos[i], cell])  # no way round the blockers
+                blocked = bool(row[cell] > dist[pos[i], cell])  # blockers cut the short way
             self._wait[e, i] = self._wait[e, i] + 1 if blocked else 0
             if self._wait[e, i] > _PATIENCE:
                 deferred.append(cell)
