@@ -47,6 +47,7 @@ from covermarl.experiment.aggregate import Stat, format_stat, stat_of
 from covermarl.experiment.sweep import (
     ENGINES,
     SweepError,
+    SweepResult,
     run_sweep,
     train_trial,
     write_json_atomic,
@@ -214,6 +215,7 @@ def reproduce_trial(
     from covermarl.experiment.checkpoint import load_policy
     from covermarl.experiment.evaluate import evaluate_policy
 
+    t0 = time.perf_counter()
     result = train_trial(config_path, seed, run_dir, overrides, final_eval=False)
     policy, env = load_policy(run_dir)
     report = evaluate_policy(
@@ -226,6 +228,7 @@ def reproduce_trial(
         record_visits=True,
     )
     write_json_atomic(Path(run_dir) / HELDOUT_FILE, report)
+    result["trial_wall_s"] = time.perf_counter() - t0
     result["summary"] = _scalar_summary(report["summary"])
     result["heldout"] = str(Path(run_dir) / HELDOUT_FILE)
     return result
@@ -269,7 +272,7 @@ def planner_trial(
         "planner": planner,
         "summary": _scalar_summary(report["summary"]),
         "heldout": str(Path(run_dir) / HELDOUT_FILE),
-        "wall_s": time.perf_counter() - t0,
+        "trial_wall_s": time.perf_counter() - t0,
     }
 
 
@@ -455,21 +458,30 @@ def write_figures(
     methods: Mapping[str, MethodResult],
     heatmap_for: Sequence[str],
     fig_dir: Path,
+    ablations: Sequence[str] = (),
 ) -> list[Path]:
-    """Coverage curves of every method of `setting` and heatmaps of the `heatmap_for` ones."""
+    """Coverage curves of `setting` (Table 1 methods and planners; the ablations next to
+    the paper's framework in a second plot) and heatmaps of the `heatmap_for` methods."""
     from covermarl.viz import plots
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    curves = {m.label: coverage_curve(m.episodes) for m in methods.values() if m.episodes}
-    if curves:
-        written.append(
-            plots.coverage_curves(
-                curves,
-                fig_dir / f"coverage_{setting}.png",
-                title=f"{setting.replace('_', ' ')}: coverage vs step (held-out, 95% CI)",
-            )
-        )
+    nice = setting.replace("_", " ")
+    groups = {
+        f"coverage_{setting}.png": [m for m in methods if m not in ablations],
+        f"coverage_{setting}_ablations.png": (
+            [f"ours_etr_{setting}", *ablations] if ablations else []
+        ),
+    }
+    for fname, names in groups.items():
+        curves = {
+            methods[m].label: coverage_curve(methods[m].episodes)
+            for m in names
+            if m in methods and methods[m].episodes
+        }
+        if curves:
+            title = f"{nice}: coverage vs step (held-out, 95% CI)"
+            written.append(plots.coverage_curves(curves, fig_dir / fname, title=title))
     for name in heatmap_for:
         res = methods.get(name)
         if res is None or res.visits is None or res.static is None:
@@ -519,6 +531,7 @@ def reproduce_table1(
         raise ReproduceError(f"eval_episodes must be >= 1, got {eval_episodes}")
     out = Path(out_dir)
     t0 = time.perf_counter()
+    commit = _git_commit()  # before the long part: the code this run started with
     all_overrides = [*(QUICK_OVERRIDES if quick else ()), *overrides]
     if episodes is not None:
         all_overrides.append(f"train.episodes={int(episodes)}")
@@ -568,7 +581,8 @@ def reproduce_table1(
     figures: dict[str, list[str]] = {}
     for s in settings:
         methods = {**learned[s], **planners[s]}
-        paths = write_figures(s, methods, list(learned[s]), out / "figures")
+        abl = [e.name for e in entries if e.setting == s and e.family == "ablation"]
+        paths = write_figures(s, methods, list(learned[s]), out / "figures", ablations=abl)
         figures[s] = [str(p.relative_to(out)) for p in paths]
 
     n_failed = sweep.count("failed") + planner_sweep.count("failed")
@@ -586,8 +600,10 @@ def reproduce_table1(
             "for every method of a setting)",
             f"- machine: {platform.machine()}, {_cpu_count()} CPU cores, {platform.system()}, "
             f"Python {platform.python_version()}, torch {_torch_version()}; engine {engine}",
-            f"- code: git {_git_commit()}",
-            f"- wall clock: {time.perf_counter() - t0:.0f} s"
+            f"- code: git {commit}",
+            f"- wall clock of this invocation: {time.perf_counter() - t0:.0f} s; trial time "
+            f"summed over all {len(sweep.records) + len(planner_sweep.records)} trials (cached "
+            f"ones included, as first run): {_trial_seconds(sweep, planner_sweep):.0f} s"
             + (f"; {n_failed} trial(s) failed (see sweep/trials.json)" if n_failed else ""),
         ]
     )
@@ -595,6 +611,19 @@ def reproduce_table1(
     path = out / "table1.md"
     write_text_atomic(path, text)
     return path
+
+
+def _trial_seconds(*sweeps: SweepResult) -> float:
+    """Sum of the trials' own wall times (`result.wall_s` of training + evaluation, or the
+    record's wall time), read back from cached results too."""
+    total = 0.0
+    for sw in sweeps:
+        for rec in sw.records:
+            res = rec.get("result") or {}
+            value = res.get("trial_wall_s", res.get("wall_s", rec.get("wall_s")))
+            if isinstance(value, int | float):
+                total += float(value)
+    return total
 
 
 def _episodes_of(rec: Mapping[str, Any]) -> int | None:

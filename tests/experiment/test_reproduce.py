@@ -132,6 +132,8 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         assert (out / "figures" / f"coverage_{s}.png").is_file()
         assert (out / "figures" / f"heatmap_{s}_ours_etr_{s}.png").is_file()
         assert (out / "figures" / f"heatmap_{s}_maddpg_pil_{s}.png").is_file()
+    assert (out / "figures" / "coverage_10x10_w3_ablations.png").is_file()
+    assert not (out / "figures" / "coverage_10x10_w9_ablations.png").exists()
     assert "ablation: no_curiosity_10x10_w3" in text
     # the learned rows aggregate the held-out reports on the shared maps
     rep = json.loads((out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "heldout.json").read_text())
