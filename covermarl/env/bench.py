@@ -4,6 +4,10 @@ Both loops play uniformly random *allowed* actions drawn from the current masks.
 happens outside the timed region (one vectorised draw per batched step, one `rng.choice` per
 agent in the PettingZoo loop), so only `CoverageCore.step` / `ParallelEnv.step` are timed.
 Auto-resets (map generation included) happen inside `step` and are timed.
+
+Rates are given per wall-clock second and per CPU second of this process (`time.process_time`;
+NumPy runs these loops on one thread): on a shared, busy machine the wall figure drops with
+the load while the CPU figure stays close to what an idle core gives.
 """
 
 from __future__ import annotations
@@ -49,15 +53,26 @@ def bench_core(cfg: EnvConfig, num_envs: int, steps: int, seed: int) -> dict[str
     rng = np.random.default_rng(seed)
     for _ in range(10):  # warm-up: caches, first allocations
         obs = core.step(random_allowed(obs.mask, rng)).obs
-    elapsed = 0.0
+    elapsed = cpu = 0.0
     for _ in range(steps):
         actions = random_allowed(obs.mask, rng)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = core.step(actions)
         elapsed += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         obs = result.obs
     agent_steps = steps * num_envs * cfg.n_agents
-    return {"seconds": elapsed, "agent_steps": agent_steps, "rate": agent_steps / elapsed}
+    return _rates(agent_steps, elapsed, cpu)
+
+
+def _rates(agent_steps: int, elapsed: float, cpu: float) -> dict[str, float]:
+    return {
+        "seconds": elapsed,
+        "cpu_seconds": cpu,
+        "agent_steps": agent_steps,
+        "rate": agent_steps / elapsed,
+        "cpu_rate": agent_steps / max(cpu, 1e-9),
+    }
 
 
 def bench_pettingzoo(cfg: EnvConfig, steps: int, seed: int) -> dict[str, float]:
@@ -65,16 +80,18 @@ def bench_pettingzoo(cfg: EnvConfig, steps: int, seed: int) -> dict[str, float]:
     env = CoverageParallelEnv(config=cfg)
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    elapsed, agent_steps = 0.0, 0
+    elapsed = cpu = 0.0
+    agent_steps = 0
     for _ in range(steps):
         if not env.agents:
             obs, _ = env.reset()
         actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in env.agents}
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         obs = env.step(actions)[0]
         elapsed += time.perf_counter() - t0
+        cpu += time.process_time() - c0
         agent_steps += len(actions)
-    return {"seconds": elapsed, "agent_steps": agent_steps, "rate": agent_steps / elapsed}
+    return _rates(agent_steps, elapsed, cpu)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,6 +111,9 @@ def run(args: argparse.Namespace) -> int:
         "agent_steps_per_s": core["rate"],
         "pettingzoo_agent_steps_per_s": pz["rate"],
         "speedup": core["rate"] / pz["rate"],
+        "cpu_agent_steps_per_s": core["cpu_rate"],
+        "cpu_pettingzoo_agent_steps_per_s": pz["cpu_rate"],
+        "cpu_speedup": core["cpu_rate"] / pz["cpu_rate"],
         "preset": args.preset,
         "observation": cfg.observation,
         "window": cfg.window,
@@ -105,6 +125,7 @@ def run(args: argparse.Namespace) -> int:
         "core_seconds": core["seconds"],
         "pettingzoo_seconds": pz["seconds"],
         "timing": "step() only; random allowed actions drawn outside the timed region",
+        "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "cpus": os.cpu_count(),
         "machine": platform.processor() or platform.machine(),
         "numpy": np.__version__,
@@ -114,10 +135,11 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(
             f"{args.preset} {cfg.observation} z={cfg.window} E={args.num_envs} k={cfg.n_agents}\n"
-            f"  batched core : {core['rate'] / 1e6:8.3f} M agent-steps/s "
-            f"({args.steps} steps, {core['seconds']:.2f} s in step)\n"
-            f"  PettingZoo   : {pz['rate'] / 1e3:8.1f} k agent-steps/s "
-            f"({args.pz_steps} steps, {pz['seconds']:.2f} s in step)\n"
-            f"  speedup      : {out['speedup']:8.1f}x"
+            f"  batched core : {core['rate'] / 1e6:8.3f} M agent-steps/s wall, "
+            f"{core['cpu_rate'] / 1e6:.3f} M per CPU-s ({args.steps} steps)\n"
+            f"  PettingZoo   : {pz['rate'] / 1e3:8.1f} k agent-steps/s wall, "
+            f"{pz['cpu_rate'] / 1e3:.1f} k per CPU-s ({args.pz_steps} steps)\n"
+            f"  speedup      : {out['speedup']:8.1f}x wall, {out['cpu_speedup']:.1f}x CPU\n"
+            f"  (1-min load average {out['load_average_1min']})"
         )
     return 0

@@ -163,8 +163,6 @@ class CoverageCore:
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
         self._dyn_pad = np.zeros((e, m), dtype=np.int64)
-        # every walk choice of the episode, (E, max_steps + 1, m) int8, drawn at its start
-        self._dyn_choice = np.zeros((e, config.max_steps + 1, m), dtype=np.int8)
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
@@ -253,13 +251,6 @@ class CoverageCore:
         self._move_bits.reshape(self.num_envs, -1)[sel] = packed.view(np.uint64).reshape(
             packed.shape[0], -1
         )
-        m = dp.shape[1]
-        if m:
-            steps = np.arange(self.config.max_steps + 1)[None, :, None]
-            keys = self._dyn_keys[sel][:, None, None]
-            j = np.arange(m, dtype=np.uint64)[None, None, :]
-            u = hrng.hash_u64(keys, steps, j)  # the same hash as `dynamic_choices`
-            self._dyn_choice[sel] = (u % np.uint64(5)).astype(np.int8)
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -363,7 +354,7 @@ class CoverageCore:
         if m == 0:
             return
         e = self.num_envs
-        choice = self._dyn_choice[np.arange(e), np.minimum(w.t, self.config.max_steps)]  # (E,m)
+        choice = dynamic_choices(self._dyn_keys, w.t, m)  # (E,m) in 0..4, 4 = stay
         old = self._dyn_pad
         new = old + self._delta_pad[choice]  # (E,m) padded cells
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch

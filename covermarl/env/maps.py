@@ -48,7 +48,9 @@ def _scatter(h: int, w: int, n: int, keys: np.ndarray, eps: np.ndarray, a: int) 
     prio = hrng.hash_u64(keys[:, None], eps[:, None], hrng.MAP, a, cells[None, :])
     static = np.zeros((len(keys), h * w), dtype=bool)
     if n:
-        idx = np.argsort(prio, axis=1, kind="stable")[:, :n]
+        # hashes of distinct cells are distinct (splitmix64 is a bijection), so the n
+        # smallest are a well-defined set and a partial sort finds it
+        idx = np.argpartition(prio, n - 1, axis=1)[:, :n] if n < h * w else cells[None, :]
         np.put_along_axis(static, idx, True, axis=1)
     return static.reshape(-1, h, w)
 
@@ -108,6 +110,25 @@ def generate_static(config: EnvConfig, keys: np.ndarray, eps: np.ndarray) -> np.
     )
 
 
+def smallest(prio: np.ndarray, n: int) -> np.ndarray:
+    """(D,N) -> (D,n) column indices of the n smallest entries per row, in ascending order
+    (ties by index, as a stable argsort; a partial sort first, since n << N)."""
+    d, size = prio.shape
+    if n == 0:
+        return np.zeros((d, 0), dtype=np.int64)
+    if n >= size:
+        return np.argsort(prio, axis=1, kind="stable")[:, :n]
+    part = np.argpartition(prio, n - 1, axis=1)[:, :n]
+    # a value tied with the n-th smallest may sit outside `part`: the stable order then
+    # needs the full sort (starts use 53-bit uniforms, so ties are vanishingly rare)
+    kth = np.take_along_axis(prio, part, axis=1).max(1, keepdims=True)
+    if (np.count_nonzero(prio == kth, axis=1) > 1).any():
+        return np.argsort(prio, axis=1, kind="stable")[:, :n]
+    vals = np.take_along_axis(prio, part, axis=1)
+    order = np.lexsort((part, vals), axis=1)
+    return np.take_along_axis(part, order, axis=1)
+
+
 def sample_starts(
     config: EnvConfig, static: np.ndarray, keys: np.ndarray, eps: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -136,7 +157,7 @@ def sample_starts(
         np.put_along_axis(prio, fixed_dyn[..., 0] * w + fixed_dyn[..., 1], np.inf, axis=1)
     n_agents = 0 if fixed_agents is not None else k
     n_dyn = 0 if fixed_dyn is not None else m
-    picks = np.argsort(prio, axis=1, kind="stable")[:, : n_agents + n_dyn]
+    picks = smallest(prio, n_agents + n_dyn)
     if not np.isfinite(np.take_along_axis(prio, picks, axis=1)).all():
         raise MapGenerationError(f"{k} agents + {m} obstacles exceed the free cells")
     agents = fixed_agents
