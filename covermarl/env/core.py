@@ -127,6 +127,7 @@ class CoverageCore:
         self._first = np.ones(e, dtype=bool)
         self._move_ok = np.zeros((e, h, w, 5), dtype=bool)  # static part of the masks
         self._obs: Observation | None = None
+        self._no_obs: Observation | None = None
 
         # --- derived state and constants for the fast paths (not part of any interface) ---
         # Cells are addressed by flat indices: "padded" = index into the canvas cells
@@ -163,6 +164,9 @@ class CoverageCore:
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
         self._dyn_pad = np.zeros((e, m), dtype=np.int64)
+        # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
+        self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
+        self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))[None, :]
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
@@ -281,7 +285,10 @@ class CoverageCore:
         R.energy_reward(attempted, active, cfg, out=terms[..., 2])
         R.collision_reward(collided, near, cfg, out=terms[..., 3])
         w.t += running
-        terminated = running & ((w.covered == w.free_cells) | ~w.alive.any(-1))
+        finished = w.covered == w.free_cells
+        if cfg.battery_capacity is not None:  # without a battery nobody ever drops out
+            finished |= ~w.alive.any(-1)
+        terminated = running & finished
         truncated = running & ~terminated & (w.t >= cfg.max_steps)
         agent_terminated = ~w.alive | terminated[:, None]
         coverage = w.coverage.astype(np.float64)
@@ -293,7 +300,7 @@ class CoverageCore:
         obs = self.observe()
         done = terminated | truncated
         done_idx = np.flatnonzero(done)
-        final_obs = obs.select(done_idx)
+        final_obs = obs.select(done_idx) if done_idx.size else self._empty_obs(obs)
         if done_idx.size:
             if self.autoreset:
                 self._new_episodes(done_idx)
@@ -317,6 +324,12 @@ class CoverageCore:
             energy=energy,
             depleted=depleted,
         )
+
+    def _empty_obs(self, like: Observation) -> Observation:
+        """An Observation of 0 envs shaped like `like` (cached: empty arrays never change)."""
+        if self._no_obs is None:
+            self._no_obs = like.select(np.zeros(0, dtype=np.int64))
+        return self._no_obs
 
     def _check_actions(
         self, actions: np.ndarray, mask: np.ndarray, running: np.ndarray, all_running: bool
@@ -354,7 +367,7 @@ class CoverageCore:
         if m == 0:
             return
         e = self.num_envs
-        choice = dynamic_choices(self._dyn_keys, w.t, m)  # (E,m) in 0..4, 4 = stay
+        choice = self._walk_choices(w.t)  # (E,m) in 0..4, 4 = stay
         old = self._dyn_pad
         new = old + self._delta_pad[choice]  # (E,m) padded cells
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
@@ -379,6 +392,14 @@ class CoverageCore:
         took = np.where(ok, choice, NOOP)
         w.dyn_pos[..., 0] += self._d_row[took]
         w.dyn_pos[..., 1] += self._d_col[took]
+
+    def _walk_choices(self, t: np.ndarray) -> np.ndarray:
+        """`dynamic_choices(self._dyn_keys, t, m)` with the counter hashes looked up (the
+        same numbers, two mixing rounds instead of four). t (E,) -> (E,m) int64."""
+        step_hash = self._step_hash[np.minimum(t, self.config.max_steps)]
+        h = hrng.splitmix64(self._dyn_keys ^ step_hash)[:, None]  # (E,1)
+        u = hrng.splitmix64(h ^ self._obstacle_hash)  # (E,m)
+        return (u % np.uint64(5)).astype(np.int64)
 
     def _walk_in_order(self, rows: np.ndarray, new: np.ndarray, running: np.ndarray) -> np.ndarray:
         """The obstacles of envs `rows` (D,) one after the other, targets new (D,m): which
