@@ -2,6 +2,16 @@
 
 Step is a fixed pipeline of named functions over arrays with a batch dimension E:
 move_dynamic_obstacles -> resolve_agent_moves -> update_visits -> rewards -> observe.
+
+Speed notes (each a pure re-expression of the rules; tests/env/test_reference.py checks them
+against a literal one-env reading, tests/env/test_invariants.py against recomputations):
+- cells are flat indices into the padded canvas and the plain grid, so a move is one added
+  delta and every lookup one gather;
+- obstacles walk all at once unless one targets an earlier obstacle's cell or target (then
+  that env walks in order); the iterated move-failure rule runs only on envs where a target
+  holds an agent or two agents share a target (the others can only fail on obstacles);
+- the visit, static and covered channels of the global state are updated in place, the
+  window crop is one gather from a strided view of the canvas, the overlap penalty a table.
 """
 
 from __future__ import annotations

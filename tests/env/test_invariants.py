@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from covermarl.env import CoverageCore, EnvConfig, Observation, StepResult
+from covermarl.env import observations as O
 from covermarl.env.maps import generate_static
 
 
@@ -72,6 +73,14 @@ def check_state(core: CoverageCore, obs: Observation) -> None:
             r, c = agents[i]
             pos = [r / max(core.height - 1, 1), c / max(core.width - 1, 1)]
             assert obs.vector[e, i, :2] == pytest.approx(pos)
+    # the straightforward reference functions of `observations` agree with the fast paths
+    pad = core.pad
+    assert np.array_equal(obs.state_grid, O.global_state_grid(core._canvas, w.agent_pos, pad))
+    assert np.array_equal(obs.mask, O.action_masks(core._move_ok, w.agent_pos, w.alive))
+    etr = O.crop_windows(core._canvas, w.agent_pos, core.window, pad)
+    assert np.array_equal(obs.grid, etr if cfg.observation == "etr" else O.pil_codes(etr))
+    pos = O.normalised_positions(w.agent_pos, core.height, core.width)
+    assert np.array_equal(obs.vector[..., :2], pos)
     assert obs.grid.dtype == np.uint8 and obs.vector.dtype == np.float32
     assert ((obs.vector >= 0) & (obs.vector <= 1)).all()
     assert ((obs.state_vector >= 0) & (obs.state_vector <= 1)).all()
@@ -103,7 +112,7 @@ def check_step(
         assert (w.visits[e].sum() - before["visits"][e].sum()) == moved.sum()
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cfg=configs(), seed=st.integers(0, 2**32), steps=st.integers(1, 40))
 def test_invariants_hold_on_random_configs(cfg: EnvConfig, seed: int, steps: int) -> None:
     core = CoverageCore(cfg, num_envs=2)
