@@ -1,0 +1,37 @@
+"""`covermarl bench env` runs end to end on a tiny budget and reports its keys."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from covermarl.env import bench
+
+
+def test_bench_env_json(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(
+        ["--preset", "paper-10x10", "--observation", "pil", "--window", "5", "--num-envs", "4",
+         "--steps", "3", "--pz-steps", "5", "--json"]
+    )  # fmt: skip
+    assert bench.run(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("agent_steps_per_s", "pettingzoo_agent_steps_per_s", "speedup"):
+        assert out[key] > 0
+    assert out["speedup"] == pytest.approx(
+        out["agent_steps_per_s"] / out["pettingzoo_agent_steps_per_s"]
+    )
+    assert (out["window"], out["observation"], out["num_envs"]) == (5, "pil", 4)
+
+
+def test_random_allowed_actions_respect_the_mask() -> None:
+    rng = np.random.default_rng(0)
+    mask = rng.random((50, 3, 5)) < 0.3
+    mask[..., 4] = True
+    actions = bench.random_allowed(mask, rng)
+    assert np.take_along_axis(mask, actions[..., None], axis=-1).all()
+    assert len(np.unique(actions)) == 5  # every action does get drawn
