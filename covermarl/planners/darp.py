@@ -311,7 +311,9 @@ class DarpPlanner(BatchPlanner):
         than `_PATIENCE` steps is deferred until the path is done (see the module docstring)."""
         path, p = self._flat[e][i], int(self._ptr[e, i])
         deferred = self._deferred[e][i]
-        while p < len(path) and visits[path[p]] > 0:
+        # covered cells are done; cells walled in by agents with empty batteries never will be
+        gone = (visits[path] > 0) | (dist[pos[i], path] >= UNREACHABLE)
+        while p < len(path) and gone[p]:
             p += 1
         target = -1
         if p < len(path):
@@ -325,19 +327,19 @@ class DarpPlanner(BatchPlanner):
                 deferred.append(cell)
                 self._wait[e, i] = 0
                 p += 1
-                while p < len(path) and visits[path[p]] > 0:
+                while p < len(path) and gone[p]:
                     p += 1
                 blocked = False
             target = int(path[p]) if p < len(path) else -1
             if blocked:
                 # meanwhile cover the next path cells free of obstacles
                 later = path[p + 1 :]
-                ok = np.flatnonzero((visits[later] == 0) & ~dyn[later])
+                ok = np.flatnonzero(~gone[p + 1 :] & ~dyn[later])
                 if ok.size:
                     target = int(later[ok[0]])
         self._ptr[e, i] = p
         if target < 0 and deferred:
-            deferred[:] = [c for c in deferred if visits[c] == 0]
+            deferred[:] = [c for c in deferred if visits[c] == 0 and dist[pos[i], c] < UNREACHABLE]
             if deferred:
                 free = [c for c in deferred if not dyn[c]] or deferred
                 target = min(free, key=lambda c: (int(dist[pos[i], c]), c))
