@@ -153,10 +153,12 @@ class CoverageCore:
         self._d_row, self._d_col = ACTION_DELTAS[:, 0].copy(), ACTION_DELTAS[:, 1].copy()
         self._agent_ids = np.arange(1, k + 1, dtype=np.uint8)
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
-        # scratch cells for the duplicate-target check: E*Hp*Wp canvas cells + one per agent
-        self._scratch = np.zeros(e * hp * wp + e * k, dtype=np.int64)
-        self._own_slot = e * hp * wp + np.arange(e * k, dtype=np.int64).reshape(e, k)
-        self._slot_ids = np.broadcast_to(np.arange(k, dtype=np.int64), (e, k)).copy()
+        # scratch cells for the shared-target check: E*H*W plain cells + one per agent (small
+        # ints keep it in cache)
+        id_type = np.int8 if k < 128 else np.int64
+        self._scratch = np.zeros(e * h * w + e * k, dtype=id_type)
+        self._own_slot = e * h * w + np.arange(e * k, dtype=np.int64).reshape(e, k)
+        self._slot_ids = np.broadcast_to(np.arange(k, dtype=id_type), (e, k)).copy()
         self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
         # proximity: padded deltas of the cells within d_margin (Manhattan) inside the window
         r = min(config.d_margin, p)
@@ -442,12 +444,16 @@ class CoverageCore:
         fail = attempted & (occ == O.DYNAMIC)
         # Cheap pre-check: without a target on an agent's cell and without two attempted
         # agents sharing a target, nothing but dynamic obstacles can make a move fail.
-        slots = np.where(attempted, tgt, self._own_slot)
+        # Shared targets: every attempted agent writes its index into its target's plain
+        # cell (the others into a private slot); reading back another index means sharing.
+        slots = np.where(attempted, self._agent_plain + self._delta_plain[actions], self._own_slot)
         self._scratch[slots] = self._slot_ids
-        shared = self._scratch[slots] != self._slot_ids  # a later agent wrote the same cell
+        shared = self._scratch[slots] != self._slot_ids
         clash = np.flatnonzero(attempted & ((occ == O.AGENT) | shared))  # flat (E*k) agents
         if clash.size:
-            rows = np.unique(clash // self.n_agents)
+            flag = np.zeros(self.num_envs, dtype=bool)
+            flag[clash // self.n_agents] = True
+            rows = np.flatnonzero(flag)
             fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
         moved = attempted & ~fail
         collided = attempted & fail
@@ -473,6 +479,8 @@ class CoverageCore:
         into = tgt[:, :, None] == pos[:, None, :]  # (D,k,k): i targets j's cell
         same = (tgt[:, :, None] == tgt[:, None, :]) & self._lower  # j < i share a target
         swap_pair = into & np.swapaxes(into, 1, 2)
+        if self.n_agents <= 8:  # rows of the (k,k) relations as bit sets: cheap "any j"
+            return self._fail_loop_bits(into, same, swap_pair, attempted, fail)
         for _ in range(self.n_agents + 1):
             still = attempted & ~fail
             stays = ~still
@@ -480,6 +488,32 @@ class CoverageCore:
             contested = (same & still[:, None, :]).any(-1)
             swap = (swap_pair & still[:, None, :]).any(-1)
             new_fail = still & (hit_stayer | contested | swap)
+            if not new_fail.any():
+                break
+            fail |= new_fail
+        return fail
+
+    def _fail_loop_bits(
+        self,
+        into: np.ndarray,
+        same: np.ndarray,
+        swap_pair: np.ndarray,
+        attempted: np.ndarray,
+        fail: np.ndarray,
+    ) -> np.ndarray:
+        """`_resolve_conflicts`'s loop with each row of the (D,k,k) relations packed into
+        one byte (bit j = agent j), so "any j with ..." is one AND (k <= 8)."""
+
+        def bits(x: np.ndarray) -> np.ndarray:
+            return np.packbits(x, axis=-1, bitorder="little")[..., 0]
+
+        into_b, same_b, swap_b = bits(into), bits(same), bits(swap_pair)  # (D,k) uint8
+        for _ in range(self.n_agents + 1):
+            still = attempted & ~fail
+            still_b = bits(still)[:, None]  # (D,1)
+            stays_b = bits(~still)[:, None]
+            hit = (into_b & stays_b) | ((same_b | swap_b) & still_b)
+            new_fail = still & (hit != 0)
             if not new_fail.any():
                 break
             fail |= new_fail
