@@ -1,1 +1,4 @@
-"""covermarl.algos."""
+"""covermarl.algos: discrete MADDPG (`maddpg`) and the masked Gumbel-softmax helpers (`gumbel`).
+
+`covermarl.algos.maddpg` imports torch; import it explicitly (this package stays light).
+"""

@@ -1,0 +1,123 @@
+"""Every shipped YAML loads into the config dataclasses; the paper configs carry the paper's
+values (section 5.2, Table 1); unknown keys and out-of-range values raise."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from covermarl.config_io import ConfigError, configs_dir, load_yaml
+from covermarl.experiment.config import (
+    AlgoConfig,
+    ExperimentConfig,
+    ReplayConfig,
+    load_experiment_config,
+)
+
+ALL_YAML = sorted(configs_dir().rglob("*.yaml"))
+PAPER = configs_dir() / "paper"
+
+
+def test_there_are_configs() -> None:
+    names = {p.relative_to(configs_dir()).as_posix() for p in ALL_YAML}
+    for size, windows in (("10x10", (3, 9)), ("20x20", (5, 17))):
+        for w in windows:
+            assert f"paper/maddpg_pil_{size}_w{w}.yaml" in names
+            assert f"paper/ours_etr_{size}_w{w}.yaml" in names
+    assert "default.yaml" in names
+    assert len(list((PAPER / "ablations").glob("*.yaml"))) == 4
+
+
+@pytest.mark.parametrize("path", ALL_YAML, ids=lambda p: p.relative_to(configs_dir()).as_posix())
+def test_every_shipped_yaml_loads(path: Path) -> None:
+    cfg = load_experiment_config(path)
+    assert isinstance(cfg, ExperimentConfig)
+    # every key written in the file is what the dataclass holds (nothing dropped)
+    data = load_yaml(path)
+    resolved = cfg.to_dict()
+    for section, values in data.items():
+        for key, value in values.items():
+            got = resolved[section][key]
+            assert got == (list(value) if isinstance(value, tuple) else value), (section, key)
+
+
+@pytest.mark.parametrize("path", sorted(PAPER.rglob("*.yaml")), ids=lambda p: p.stem)
+def test_paper_configs_carry_the_paper_values(path: Path) -> None:
+    cfg = load_experiment_config(path)
+    a, r, e = cfg.algo, cfg.replay, cfg.env
+    assert (a.gamma, a.tau, a.actor_lr, a.critic_lr) == (0.95, 0.01, 5e-4, 1e-3)
+    assert (r.capacity, r.batch_size) == (100_000, 128)
+    assert cfg.train.episodes == 5000
+    assert a.share_parameters is False  # separate networks per agent, as in the paper
+    small = e.height == 10
+    assert (e.height, e.width) == ((10, 10) if small else (20, 20))
+    assert e.n_agents == (3 if small else 5)
+    assert e.n_static_obstacles == (15 if small else 40)
+    assert e.max_steps == (90 if small else 140)
+    assert e.window in ((3, 9) if small else (5, 17))
+    if path.stem.startswith("maddpg_pil"):
+        assert e.observation == "pil" and cfg.model.actor == "mlp" and cfg.model.critic == "mlp"
+        assert not r.prioritized and not cfg.curiosity.enabled
+    if path.stem.startswith("ours_etr") and path.parent == PAPER:
+        assert e.observation == "etr"
+        assert (cfg.model.actor, cfg.model.critic) == ("cnn_lstm", "cnn")
+        assert r.prioritized and cfg.curiosity.enabled and cfg.curiosity.lr == 1e-3
+        assert 0.0 <= cfg.curiosity.alpha_curiosity <= 1.0
+
+
+def test_ablations_switch_one_component_each() -> None:
+    full = load_experiment_config(PAPER / "ours_etr_20x20_w5.yaml").to_dict()
+    expected = {
+        "ours_etr_20x20_w5_no_curiosity": {("curiosity", "enabled")},
+        "ours_etr_20x20_w5_no_per": {("replay", "prioritized")},
+        "ours_etr_20x20_w5_no_lstm": {("model", "actor")},
+    }
+    for stem, keys in expected.items():
+        abl = load_experiment_config(PAPER / "ablations" / f"{stem}.yaml").to_dict()
+        diff = {(s, k) for s in full for k in full[s] if full[s][k] != abl[s][k]}
+        assert diff == keys, stem
+    pil = load_experiment_config(PAPER / "ablations" / "pil_curiosity_20x20_w5.yaml")
+    base = load_experiment_config(PAPER / "maddpg_pil_20x20_w5.yaml")
+    assert pil.curiosity.enabled and pil.env == base.env and pil.model == base.model
+
+
+def test_defaults_are_the_paper_values() -> None:
+    a, r = AlgoConfig(), ReplayConfig()
+    assert (a.gamma, a.tau, a.actor_lr, a.critic_lr) == (0.95, 0.01, 5e-4, 1e-3)
+    assert (r.capacity, r.batch_size) == (100_000, 128)
+
+
+def test_unknown_keys_raise(tmp_path: Path) -> None:
+    for text, name in (
+        ("bogus: {}\n", "bogus"),
+        ("algo: {gamma: 0.9, gama: 0.9}\n", "gama"),
+        ("env: {hieght: 5}\n", "hieght"),
+        ("train: {episodes: 3, epochs: 2}\n", "epochs"),
+    ):
+        p = tmp_path / "c.yaml"
+        p.write_text(text)
+        with pytest.raises(ConfigError, match=name):
+            load_experiment_config(p)
+    with pytest.raises(ConfigError, match="nope"):
+        load_experiment_config(None, ["replay.nope=1"])
+
+
+def test_overrides_and_validation() -> None:
+    cfg = load_experiment_config(None, ["algo.share_parameters=true", "train.updates_per_step=0.5"])
+    assert cfg.algo.share_parameters and cfg.train.updates_per_step == 0.5
+    for bad, name in (
+        ("curiosity.alpha_curiosity=1.5", "alpha_curiosity"),
+        ("curiosity.alpha_curiosity=-0.1", "alpha_curiosity"),
+        ("algo.gamma=2", "gamma"),
+        ("replay.alpha=1.2", "alpha"),
+        ("train.device=tpu", "device"),
+        ("model.actor=transformer", "actor"),
+        ("train.episodes=0", "episodes"),
+    ):
+        with pytest.raises(ConfigError, match=name):
+            load_experiment_config(None, [bad])
+    with pytest.raises(ConfigError, match="seq_len"):
+        load_experiment_config(
+            None, ["model.actor=cnn_lstm", "replay.capacity=64", "train.num_envs=8"]
+        )
