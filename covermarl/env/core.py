@@ -183,9 +183,6 @@ class CoverageCore:
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
         self._window_shift = p * wp + p
-        # state-grid cells holding agents / obstacles now, so a refresh only clears those
-        self._written_agents = np.zeros((e, k), dtype=np.int64)
-        self._written_dyn = np.zeros((e, m), dtype=np.int64)
         # the 5 mask bytes of each plain cell packed in one uint64: one gather per agent
         self._move_bits = np.zeros(e * h * w, dtype=np.uint64)
         # normalised (row, col) of each plain cell as one complex64 (two float32s)
@@ -259,9 +256,7 @@ class CoverageCore:
         self._state[sel, 2] = w.static[sel]
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
-        self._state[sel, :2] = 0
-        self._written_agents[sel] = 0  # cell 0 of env 0's agent channel: clearing is harmless
-        self._written_dyn[sel] = 0
+        self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
         packed = np.zeros((*self._move_ok[sel].shape[:3], 8), dtype=np.uint8)
         packed[..., :5] = self._move_ok[sel]
         self._move_bits.reshape(self.num_envs, -1)[sel] = packed.view(np.uint64).reshape(
@@ -632,23 +627,23 @@ class CoverageCore:
         return self._view
 
     def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
-        """(E,5,H,W) uint8 global state: channels 2-4 are kept up to date, the agent and
-        obstacle channels are written here."""
-        w, st = self.world, self._state
-        sf = st.reshape(-1)
-        sel = slice(None) if rows is None else rows
-        shift = self._state_shift[sel]
-        sf[self._written_agents[sel]] = 0
-        sf[self._written_dyn[sel]] = 0
-        agents = self._agent_plain[sel] + shift
-        dyn_pos = w.dyn_pos[sel]
-        dyn = self._plain_base[sel] + dyn_pos[..., 0] * self.width + dyn_pos[..., 1]
-        dyn += shift + self._hw
-        sf[agents] = self._agent_ids
-        sf[dyn] = 1
-        self._written_agents[sel] = agents
-        self._written_dyn[sel] = dyn
-        return st.copy() if rows is None else st[rows]
+        """(E,5,H,W) uint8 global state (of all envs or of `rows`): a copy of the kept grid,
+        whose agent and obstacle channels stay zero, with agents and obstacles written in."""
+        w, hw = self.world, self._hw
+        if rows is None:
+            out = self._state.copy()
+            agents = self._agent_plain + self._state_shift
+            shift = self._state_shift + self._plain_base
+        else:
+            out = self._state[rows]
+            shift = (np.arange(len(rows), dtype=np.int64) * 5 * hw)[:, None]
+            agents = self._agent_plain[rows] - self._plain_base[rows] + shift
+        dyn_pos = w.dyn_pos if rows is None else w.dyn_pos[rows]
+        dyn = dyn_pos[..., 0] * self.width + dyn_pos[..., 1] + shift + hw
+        flat = out.reshape(-1)
+        flat[agents] = self._agent_ids
+        flat[dyn] = 1
+        return out
 
     # ------------------------------------------------------------------ checkpoints
     _SNAPSHOT = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first", "_move_ok")
