@@ -110,6 +110,16 @@ def check_step(
         assert np.array_equal(r.collided[e], attempted & ~moved)
         assert np.array_equal(r.reward_terms[e, :, 3] == -10, r.collided[e])
         assert (w.visits[e].sum() - before["visits"][e].sum()) == moved.sum()
+        # -1: an active agent, not collided, with an obstacle in its window within d_margin
+        half = cfg.window // 2
+        for i in range(cfg.n_agents):
+            near = any(
+                max(abs(dr), abs(dc)) <= half and abs(dr) + abs(dc) <= cfg.d_margin
+                for dr, dc in (w.dyn_pos[e] - w.agent_pos[e, i]).tolist()
+            )
+            expected = alive[i] and near and not r.collided[e, i]
+            assert r.near_obstacle[e, i] == expected
+            assert (r.reward_terms[e, i, 3] == -1) == expected
 
 
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
