@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -164,19 +163,20 @@ class CoverageParallelEnv(ParallelEnv):
         changes = {key: options[key] for key in _RESET_OPTIONS if options and key in options}
         config = self.base_config.replace(**changes) if changes else self.base_config
         if config != self.config:
-            self.config = config
+            self._check_shapes(config)
             self.core = CoverageCore(config, num_envs=1, autoreset=False)
-            self._check_shapes()
+            self.config = config
         self._obs = self.core.reset(seed)
         self.agents = list(self.possible_agents)
         zeros = np.zeros((1, self.config.n_agents, len(REWARD_TERMS)), dtype=np.float32)
         return self._agent_obs(self.agents), self._infos(self.agents, zeros)
 
-    def _check_shapes(self) -> None:
+    def _check_shapes(self, config: EnvConfig) -> None:
         """Reset options may not change the spaces (grid size and team size are fixed)."""
-        if self.core.state_shape != (5, self.base_config.height, self.base_config.width):
+        base = self.base_config
+        if (config.height, config.width) != (base.height, base.width):
             raise ConfigError(
-                f"reset layout is {self.config.height}x{self.config.width}, but this env was "
+                f"reset layout is {config.height}x{config.width}, but this env was "
                 f"built {self.base_config.height}x{self.base_config.width}; its spaces cannot "
                 "change (make a new env)"
             )
@@ -241,7 +241,7 @@ class CoverageParallelEnv(ParallelEnv):
             out[ag] = {
                 "reward_terms": {n: float(terms[0, i, j]) for j, n in enumerate(REWARD_TERMS)},
                 "coverage": cov,
-                "battery": float(w.battery[0, i]) if np.isfinite(w.battery[0, i]) else math.inf,
+                "battery": float(w.battery[0, i]),  # inf when unlimited
             }
         return out
 

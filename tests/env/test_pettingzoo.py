@@ -172,6 +172,8 @@ def test_reset_options_layout_and_agent_starts() -> None:
     assert env.core.world.static[0].sum() == 2 and env.config.layout is None
     with pytest.raises(covermarl.config_io.ConfigError, match="3x3"):
         env.reset(options={"layout": ["...", "...", "..."]})
+    obs, _ = env.reset(seed=1)  # a refused option leaves the env usable
+    assert env.observation_space("agent_0").contains(obs["agent_0"])
 
 
 def test_render_modes() -> None:
