@@ -298,7 +298,7 @@ class CoverageCore:
         terminated = running & finished
         truncated = running & ~terminated & (w.t >= cfg.max_steps)
         agent_terminated = ~w.alive | terminated[:, None]
-        coverage = w.coverage.astype(np.float64)
+        coverage = w.covered / w.free_cells  # (E,) float64
 
         reward = terms[..., 0] + terms[..., 1]  # (E,k), summed left to right as np.sum does
         reward += terms[..., 2]
@@ -594,7 +594,7 @@ class CoverageCore:
             vector[..., 3] = batt
         state_vector = np.empty((n_env, 2 + 3 * k), dtype=np.float32)
         state_vector[:, 0] = cov
-        state_vector[:, 1] = (w.t[sel] / cfg.max_steps).astype(np.float32)
+        state_vector[:, 1] = w.t[sel] / cfg.max_steps  # cast to float32 on assignment
         per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
         per_agent[..., :2] = pos
         per_agent[..., 2] = batt
