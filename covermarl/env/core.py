@@ -203,7 +203,9 @@ class CoverageCore:
             seeds = [int(seed) + i for i in range(n)] if np.isscalar(seed) else list(seed)  # type: ignore[arg-type]
             if len(seeds) != n:
                 raise ValueError(f"reset got {len(seeds)} seeds for {n} envs")
-            self._env_keys[:] = [hrng.seed_key(s) for s in seeds]
+            # `seed_key` of every seed, in one vectorised mix
+            wrapped = np.array([int(s) % (1 << 64) for s in seeds], dtype=np.uint64)
+            self._env_keys[:] = hrng.splitmix64(wrapped)
             self._episode[:] = -1
             self._seeded = True
         self._new_episodes(np.arange(n))

@@ -296,3 +296,15 @@ def test_generated_maps_are_connected_and_have_the_obstacle_count(
     assert len({s.tobytes() for s in static}) == 40
     again = generate_static(cfg, keys, np.zeros(40, dtype=np.int64))
     assert np.array_equal(static, again)
+
+
+def test_any_python_int_seeds_an_env_like_a_single_env() -> None:
+    cfg = EnvConfig(height=5, width=5, n_static_obstacles=4, n_agents=2)
+    seeds = [-3, 2**70 + 1, 0]
+    batch = CoverageCore(cfg, num_envs=3)
+    batch.reset(seeds)
+    for i, seed in enumerate(seeds):
+        single = CoverageCore(cfg, num_envs=1)
+        single.reset(seed)
+        assert np.array_equal(batch.world.static[i], single.world.static[0])
+        assert np.array_equal(batch.world.agent_pos[i], single.world.agent_pos[0])
