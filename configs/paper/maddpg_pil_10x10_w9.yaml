@@ -30,7 +30,7 @@ train:
   episodes: 5000
   num_envs: 8
   warmup_steps: 1000
-  updates_per_step: 0.5
+  updates_per_step: 0.25
   eval_every: 250
   eval_episodes: 20
   checkpoint_every: 250

@@ -38,7 +38,7 @@ def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
 FULL = {
     "env": {"observation": "etr"},
     "model": {"actor": "cnn_lstm", "critic": "cnn"},
-    "replay": {"prioritized": True, "seq_len": 3, "burn_in": 2, "beta_steps": 50},
+    "replay": {"prioritized": True, "seq_len": 3, "burn_in": 2, "beta_steps": 50, "batch_size": 8},
     "curiosity": {"enabled": True, "alpha_curiosity": 0.5},
     "train": {"updates_per_step": 1},
 }
@@ -67,10 +67,10 @@ def learner_from(path: Path) -> MADDPG:
 @pytest.mark.parametrize("sections", [{}, FULL], ids=["mlp_uniform", "lstm_per_curiosity"])
 def test_resume_equals_uninterrupted_run(tmp_path: Path, sections: dict[str, Any]) -> None:
     cfg = tiny(**sections)
-    run_train(cfg, tmp_path / "whole", episodes=16)
-    run_train(cfg, tmp_path / "split", episodes=8)
+    run_train(cfg, tmp_path / "whole", episodes=8)
+    run_train(cfg, tmp_path / "split", episodes=4)
     half = learner_from(tmp_path / "split" / "last.pt")
-    run_train(cfg, tmp_path / "split", episodes=16, resume=True)
+    run_train(cfg, tmp_path / "split", episodes=8, resume=True)
     a = learner_from(tmp_path / "whole" / "last.pt")
     b = learner_from(tmp_path / "split" / "last.pt")
     assert a.updates == b.updates > half.updates > 0

@@ -75,7 +75,7 @@ def test_curiosity_alpha_zero_is_identical_to_disabled(tmp_path: Path, recurrent
     extra: dict[str, Any] = {"env": {"observation": "etr"}}
     if recurrent:
         extra["model"] = {"actor": "cnn_lstm", "critic": "cnn"}
-        extra["replay"] = {"seq_len": 3, "burn_in": 1}
+        extra["replay"] = {"seq_len": 3, "burn_in": 1, "batch_size": 8}
     off = _actor_params(tiny(**extra, curiosity={"enabled": False}), tmp_path / "off")
     zero = _actor_params(
         tiny(**extra, curiosity={"enabled": True, "alpha_curiosity": 0.0}), tmp_path / "zero"
