@@ -72,3 +72,20 @@ def test_load_yaml_errors(tmp_path) -> None:
     lst.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="mapping"):
         load_yaml(lst)
+
+
+@dataclass(frozen=True)
+class Cells:
+    """Fixed-length tuples inside variable-length ones."""
+
+    starts: tuple[tuple[int, int], ...] | None = None
+    """(row, col) pairs."""
+
+
+def test_fixed_length_tuples_keep_values() -> None:
+    cfg = from_dict(Cells, {"starts": [[0, 1], [2, 3]]})
+    assert cfg.starts == ((0, 1), (2, 3))
+    with pytest.raises(ConfigError, match=r"starts\[0\]"):
+        from_dict(Cells, {"starts": [[0, 1, 2]]})
+    with pytest.raises(ConfigError, match="integer"):
+        from_dict(Cells, {"starts": [["a", 1]]})

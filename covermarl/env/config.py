@@ -159,42 +159,7 @@ class EnvConfig:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
         """Build from a mapping; unknown keys raise `ConfigError`."""
-        if not isinstance(data, dict):
-            return from_dict(cls, data, where="env")  # raises with the message
-        # Workaround: config_io's fixed-length tuple coercion swaps types and values, so the
-        # (row, col) lists are converted here and left out of the generic path.
-        rest = {k: v for k, v in data.items() if k not in _CELL_LISTS}
-        cells: dict[str, Any] = {
-            k: _cell_list(data[k], f"env.{k}") for k in _CELL_LISTS if k in data
-        }
-        if not cells:
-            return from_dict(cls, rest, where="env")
-        base = from_dict(cls, {**rest, "n_agents": 1, "n_dynamic_obstacles": 0}, where="env")
-        counts: dict[str, Any] = {
-            k: rest.get(k, getattr(cls, k)) for k in ("n_agents", "n_dynamic_obstacles")
-        }
-        try:
-            return dataclasses.replace(base, **counts, **cells)
-        except TypeError as err:
-            raise ConfigError(f"env: {err}") from err
-
-
-_CELL_LISTS = ("agent_starts", "dynamic_starts")
-
-
-def _cell_list(value: Any, where: str) -> tuple[tuple[int, int], ...] | None:
-    """A YAML list of [row, col] pairs -> tuple of int pairs (None stays None)."""
-    if value is None:
-        return None
-    if not isinstance(value, list | tuple):
-        raise ConfigError(f"{where}: expected a list of [row, col], got {value!r}")
-    out = []
-    for i, cell in enumerate(value):
-        ok = isinstance(cell, list | tuple) and len(cell) == 2
-        if not ok or any(isinstance(v, bool) or not isinstance(v, int) for v in cell):
-            raise ConfigError(f"{where}[{i}]: expected [row, col] integers, got {cell!r}")
-        out.append((int(cell[0]), int(cell[1])))
-    return tuple(out)
+        return from_dict(cls, data, where="env")
 
 
 def preset_path(name: str) -> Path:

@@ -80,7 +80,11 @@ def test_pettingzoo_action_dict_errors() -> None:
         ),
         ({"observation": "rgb"}, ConfigError, "'rgb' is not one of"),
         ({"n_agents": 2, "agent_starts": [[0, 0], [0, 0]]}, ConfigError, "not distinct"),
-        ({"n_agents": 1, "agent_starts": [[0, 0, 1]]}, ConfigError, r"\[row, col\]"),
+        (
+            {"n_agents": 1, "agent_starts": [[0, 0, 1]]},
+            ConfigError,
+            "agent_starts\\[0\\]: expected 2 items, got 3",
+        ),
         ({"n_dynamic_obstacles": 1, "dynamic_starts": [[0, 10]]}, ConfigError, "outside the grid"),
     ],
 )
