@@ -1,0 +1,68 @@
+"""`covermarl bench train` and `covermarl demo` on tiny settings (seconds)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from covermarl.cli import main
+from covermarl.experiment.bench_train import bench_train
+from covermarl.experiment.config import ExperimentConfig
+
+torch.set_num_threads(1)
+
+TINY = {
+    "env": {"height": 4, "width": 4, "n_static_obstacles": 0, "n_agents": 2,
+            "n_dynamic_obstacles": 0, "max_steps": 8, "observation": "pil", "window": 3},
+    "model": {"actor_hidden": [16], "critic_hidden": [16]},
+    "replay": {"capacity": 2000, "batch_size": 16},
+    "train": {"episodes": 8, "num_envs": 2, "warmup_steps": 20, "updates_per_step": 1,
+              "eval_every": 4, "eval_episodes": 2, "checkpoint_every": 4},
+    "eval": {"episodes": 4},
+}  # fmt: skip
+
+
+def test_bench_train_reports_both_variants() -> None:
+    res = bench_train(ExperimentConfig.from_dict(TINY), updates=3, steps=3)
+    assert set(res["variants"]) == {"per_agent", "shared"}
+    for v in res["variants"].values():
+        assert v["env_steps_per_s"] > 0 and v["updates_per_s"] > 0
+        # the estimate is the closed form of the measured rates
+        total = 8 * 8
+        assert v["est_train_s"] == pytest.approx(
+            total / v["env_steps_per_s"] + v["schedule_updates"] / v["updates_per_s"]
+        )
+
+
+def test_bench_train_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(TINY))
+    assert main(["bench", "train", "--config", str(cfg), "--updates", "2", "--steps", "2",
+                 "--json"]) == 0  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    for name in ("per_agent", "shared"):
+        assert {"env_steps_per_s", "updates_per_s"} <= set(out["variants"][name])
+
+
+def test_demo_trains_evaluates_and_draws(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump(TINY))
+    out = tmp_path / "demo"
+    rc = main(["demo", "--config", str(cfg), "--out", str(out), "--episodes", "8",
+               "--eval-episodes", "4", "--no-progress"])  # fmt: skip
+    assert rc == 0
+    for name in ("curves.png", "coverage_curves.png", "heatmap.png", "episode.gif",
+                 "demo_summary.json", "best.pt"):  # fmt: skip
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "demo_summary.json").read_text())
+    assert set(summary["coverage_pct"]) == {"learned (MADDPG)", "random", "greedy"}
+    assert "greedy" in capsys.readouterr().out
+    # re-runnable: a second call evaluates again without retraining
+    assert main(["demo", "--config", str(cfg), "--out", str(out), "--episodes", "8",
+                 "--eval-episodes", "4", "--no-progress"]) == 0  # fmt: skip
