@@ -28,7 +28,7 @@ def make_learner(shared: bool = False, model: ModelConfig = SMALL_MLP, seed: int
                  curiosity: bool = False, **algo: float) -> MADDPG:  # fmt: skip
     """A tiny learner (PIL dims for MLP actors, ETR dims otherwise)."""
     dims = PIL_DIMS if model.actor == "mlp" else ETR_DIMS
-    cfg = AlgoConfig(share_parameters=shared, **algo)  # type: ignore[arg-type]
+    cfg = AlgoConfig(share_parameters=shared, **algo)
     return MADDPG(dims, cfg, model, CuriosityConfig(enabled=curiosity), seed=seed)
 
 
@@ -92,7 +92,7 @@ def test_target_actions_respect_next_masks(shared: bool) -> None:
             seen.append(joints.clone())
         return original(sg, sv, joints, target)
 
-    learner.critic_forward = spy  # type: ignore[method-assign]
+    learner.critic_forward = spy  # type: ignore[method-assign,assignment]
     learner.update(batch)
     assert len(seen) == 1
     joint = seen[0].reshape(32, K, K, A)  # (N, critic i, agent j, A)

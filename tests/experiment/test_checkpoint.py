@@ -35,7 +35,7 @@ def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
     return ExperimentConfig.from_dict(base)
 
 
-FULL = {
+FULL: dict[str, dict[str, Any]] = {
     "env": {"observation": "etr"},
     "model": {"actor": "cnn_lstm", "critic": "cnn"},
     "replay": {"prioritized": True, "seq_len": 3, "burn_in": 2, "beta_steps": 50, "batch_size": 8},

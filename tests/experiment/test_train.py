@@ -126,7 +126,7 @@ def test_per_priorities_follow_td_errors(tmp_path: Path, recurrent: bool) -> Non
         return captured["sb"]
 
     tr.learner.update = spy_update  # type: ignore[method-assign]
-    tr.sampler.sample = spy_sample  # type: ignore[method-assign]
+    tr.sampler.sample = spy_sample
     tr.update_once()
     sb = captured["sb"]
     td = captured["td"]  # (T', B): mean |delta| over agents
