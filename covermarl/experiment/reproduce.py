@@ -121,19 +121,26 @@ def setting_of(env: EnvConfig) -> str:
 
 
 def table1_configs(
-    paper_dir: str | Path | None = None, overrides: Sequence[str] = ()
+    paper_dir: str | Path | None = None,
+    overrides: Sequence[str] = (),
+    settings: Sequence[str] | None = None,
 ) -> list[ConfigEntry]:
-    """The 8 Table 1 configs (settings order, MADDPG first) then the ablations (sorted).
+    """The Table 1 configs (settings order, MADDPG first) then the ablations (sorted).
 
-    Each is loaded with `overrides` applied (as its trials will be). Raises `ReproduceError`
-    naming any missing Table 1 config.
+    Each is loaded with `overrides` applied (as its trials will be). `settings` keeps only
+    those settings (default: all four), ablations included. Raises `ReproduceError` naming any
+    missing Table 1 config or unknown setting.
     """
     from covermarl.experiment.config import load_experiment_config
 
+    keep = list(SETTINGS) if settings is None else list(settings)
+    unknown = sorted(set(keep) - set(SETTINGS))
+    if unknown or not keep:
+        raise ReproduceError(f"unknown settings {unknown or keep}; settings: {list(SETTINGS)}")
     root = Path(paper_dir) if paper_dir is not None else configs_dir() / "paper"
     found: list[tuple[Path, str]] = []
     missing = []
-    for setting in SETTINGS:
+    for setting in [s for s in SETTINGS if s in keep]:
         for family in ("maddpg_pil", "ours_etr"):
             path = root / f"{family}_{setting}.yaml"
             if path.is_file():
@@ -149,7 +156,8 @@ def table1_configs(
         entry = ConfigEntry(path, path.stem, family, setting_of(cfg.env), cfg.env, cfg.eval.seed)
         if family != "ablation" and not path.stem.endswith(entry.setting):
             raise ReproduceError(f"{path}: its env is {entry.setting}, not the file's setting")
-        entries.append(entry)
+        if entry.setting in keep:
+            entries.append(entry)
     return entries
 
 
@@ -514,6 +522,7 @@ def reproduce_table1(
     paper_dir: str | Path | None = None,
     progress: bool = True,
     command: str | None = None,
+    settings: Sequence[str] | None = None,
 ) -> Path:
     """Run the whole Table 1 reproduction into `out_dir`; returns the path of table1.md.
 
@@ -522,6 +531,7 @@ def reproduce_table1(
     eval_episodes / eval_seed: the held-out maps every method of a setting plays. quick: the
     smoke budget (1 seed, QUICK_OVERRIDES, QUICK_EVAL_EPISODES) unless set explicitly.
     overrides: further `key=value` for every trained config (after the quick ones).
+    settings: run only these of SETTINGS (default all; the table then has only their columns).
     """
     if seeds is None:
         seeds = 1 if quick else 3
@@ -535,7 +545,7 @@ def reproduce_table1(
     all_overrides = [*(QUICK_OVERRIDES if quick else ()), *overrides]
     if episodes is not None:
         all_overrides.append(f"train.episodes={int(episodes)}")
-    entries = table1_configs(paper_dir, all_overrides)
+    entries = table1_configs(paper_dir, all_overrides, settings)
     envs = setting_envs(entries)
     check_selection_maps(entries, eval_seed)
     sweep = run_sweep(
@@ -696,6 +706,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="smoke budget: minutes on 2 cores")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--paper-dir", default=None, help="folder of the paper configs")
+    parser.add_argument(
+        "--settings", nargs="+", default=None, choices=SETTINGS, help="only these columns"
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -715,6 +728,8 @@ def command_line(args: argparse.Namespace) -> str:
     ):
         if value is not None:
             parts += [flag, str(value)]
+    if args.settings:
+        parts += ["--settings", *args.settings]
     if args.quick:
         parts.append("--quick")
     for item in args.overrides:
@@ -741,6 +756,7 @@ def run(args: argparse.Namespace) -> int:
             paper_dir=args.paper_dir,
             progress=not args.no_progress,
             command=command_line(args),
+            settings=args.settings,
         )
     except (ReproduceError, SweepError, ConfigError) as err:
         print(f"covermarl reproduce: {err}", file=sys.stderr)

@@ -71,6 +71,14 @@ def test_table1_configs_and_errors(tmp_path: Path) -> None:
     assert [e.name for e in entries][:2] == ["maddpg_pil_10x10_w3", "ours_etr_10x10_w3"]
     assert len(entries) == 9 and entries[-1].family == "ablation"
     assert entries[-1].setting == "10x10_w3"
+    only = table1_configs(paper, settings=["10x10_w3"])
+    assert [e.name for e in only] == [
+        "maddpg_pil_10x10_w3",
+        "ours_etr_10x10_w3",
+        "no_curiosity_10x10_w3",
+    ]
+    with pytest.raises(ReproduceError, match="unknown settings"):
+        table1_configs(paper, settings=["7x7_w3"])
     (paper / "ours_etr_20x20_w17.yaml").unlink()
     with pytest.raises(ReproduceError, match="ours_etr_20x20_w17"):
         table1_configs(paper)
