@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import Any
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": (
@@ -43,10 +44,10 @@ def _top_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(module: str, prog: str, desc: str) -> tuple[argparse.ArgumentParser, object]:
+def _load(module: str, prog: str, desc: str) -> tuple[argparse.ArgumentParser, Any]:
     mod = importlib.import_module(module)
     parser = argparse.ArgumentParser(prog=prog, description=desc)
-    mod.add_arguments(parser)  # type: ignore[attr-defined]
+    mod.add_arguments(parser)
     return parser, mod
 
 
@@ -71,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     parser, mod = _load(module, prog, desc)
     args = parser.parse_args(rest)
-    return int(mod.run(args) or 0)  # type: ignore[attr-defined]
+    return int(mod.run(args) or 0)
 
 
 if __name__ == "__main__":

@@ -266,6 +266,11 @@ class PrioritizedSampler:
         """Number of ``sample`` calls so far (the beta schedule's clock)."""
         return self._core.step
 
+    def set_schedule_step(self, step: int) -> None:
+        """Move the beta schedule's clock to ``step`` sample calls (a resume whose replay,
+        and so whose priorities, were not saved keeps only this)."""
+        self._core.step = check_positive_int(step, "step", minimum=0)
+
     @property
     def max_priority(self) -> float:
         """Largest priority ``p`` seen so far (what new items get); starts at 1."""

@@ -126,6 +126,11 @@ class SequenceSampler:
         """IS exponent the next ``sample`` uses (1.0 when not prioritized)."""
         return 1.0 if self._core is None else self._core.beta
 
+    def set_schedule_step(self, step: int) -> None:
+        """Move the beta schedule's clock to ``step`` sample calls (no-op when uniform)."""
+        if self._core is not None:
+            self._core.step = check_positive_int(step, "step", minimum=0)
+
     @property
     def core(self) -> PriorityCore | None:
         """The PER state over window starts (None when uniform); for inspection only."""

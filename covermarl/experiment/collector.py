@@ -31,7 +31,7 @@ from covermarl.buffers import Storage
 from covermarl.env.core import CoverageCore
 from covermarl.env.types import N_ACTIONS, REWARD_TERMS, Observation, StepResult
 
-__all__ = ["Collector", "EpisodeStats", "core_state", "load_core_state", "storage_specs"]
+__all__ = ["Collector", "EpisodeStats", "storage_specs"]
 
 
 def storage_specs(core: CoverageCore) -> dict[str, tuple[tuple[int, ...], Any]]:
@@ -158,7 +158,7 @@ class Collector:
     def state_dict(self) -> dict[str, Any]:
         """Core state, current observation and the running episode accumulators."""
         return {
-            "core": core_state(self.core),
+            "core": self.core.state_dict(),
             "obs": self.obs.copy(),
             "ep_return": self.ep_return.copy(),
             "ep_terms": self.ep_terms.copy(),
@@ -168,7 +168,7 @@ class Collector:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore `state_dict()` (same env config and E)."""
-        load_core_state(self.core, state["core"])
+        self.core.load_state_dict(state["core"])
         self.obs = state["obs"].copy()
         for name in ("ep_return", "ep_terms", "ep_intrinsic", "ep_len"):
             own, new = getattr(self, name), np.asarray(state[name])
@@ -177,34 +177,6 @@ class Collector:
                     f"collector state {name} has shape {new.shape}, expected {own.shape}"
                 )
             own[...] = new
-
-
-# The core has no state_dict of its own yet; these two capture every array attribute it
-# keeps (seeds, episode counters, world, canvas, masks) so a resumed run continues the exact
-# episode stream. They read the core's private attributes on purpose: see the report.
-_CORE_FIELDS = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first", "_move_ok")
-
-
-def core_state(core: CoverageCore) -> dict[str, Any]:
-    """Snapshot of a `CoverageCore`'s full state (copies)."""
-    state: dict[str, Any] = {name: copy_value(getattr(core, name)) for name in _CORE_FIELDS}
-    state["world"] = core.world.copy()
-    state["obs"] = None if core._obs is None else core._obs.copy()
-    state["num_envs"] = core.num_envs
-    return state
-
-
-def load_core_state(core: CoverageCore, state: dict[str, Any]) -> None:
-    """Restore `core_state()` into `core` (same config and E)."""
-    if state["num_envs"] != core.num_envs:
-        raise ValueError(f"core state has {state['num_envs']} envs, this core {core.num_envs}")
-    for name in _CORE_FIELDS:
-        own, new = getattr(core, name), state[name]
-        if isinstance(own, np.ndarray) and own.shape != np.shape(new):
-            raise ValueError(f"core state {name} has shape {np.shape(new)}, expected {own.shape}")
-        setattr(core, name, copy_value(new))
-    core.world = state["world"].copy()
-    core._obs = None if state["obs"] is None else state["obs"].copy()
 
 
 def copy_value(value: Any) -> Any:

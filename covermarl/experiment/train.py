@@ -397,9 +397,8 @@ class Trainer:
         if not self.config.replay.prioritized:
             return
         per = sampler_state.get("per", sampler_state)
-        core = getattr(self.sampler, "core", None) or getattr(self.sampler, "_core", None)
-        if core is not None and "step" in per:
-            core.step = int(per["step"])  # the samplers expose no setter (see report)
+        if "step" in per:
+            self.sampler.set_schedule_step(int(per["step"]))
 
     # ------------------------------------------------------------------ the loop
     def log(self, msg: str) -> None:

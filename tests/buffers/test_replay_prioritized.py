@@ -75,6 +75,14 @@ def test_beta_anneals_linearly_to_one() -> None:
     assert PrioritizedSampler(filled_storage(1), beta_steps=0).beta == 1.0
 
 
+def test_schedule_step_can_be_restored() -> None:
+    per = PrioritizedSampler(filled_storage(3), beta_start=0.2, beta_steps=8)
+    per.set_schedule_step(4)
+    assert per.step == 4 and per.beta == pytest.approx(0.2 + 0.8 * 4 / 8)
+    with pytest.raises(ValueError, match="step"):
+        per.set_schedule_step(-1)
+
+
 def test_bad_priorities_raise_and_zero_td_is_positive() -> None:
     s = filled_storage(2)
     per = PrioritizedSampler(s, alpha=0.5, eps=1e-4)
