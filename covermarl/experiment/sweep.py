@@ -350,7 +350,10 @@ def _run_ray(
             ray.init(address=address)
         else:
             # a private local instance sized like the local pool
-            ray.init(num_cpus=(workers or default_workers(threads)) * threads)
+            ray.init(
+                num_cpus=(workers or default_workers(threads)) * threads,
+                include_dashboard=False,  # a private instance: nobody to look at it
+            )
         started_here = True
     try:
         cluster_cpus = float(ray.cluster_resources().get("CPU", 1.0))
