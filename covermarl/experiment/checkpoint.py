@@ -178,12 +178,18 @@ def load_learner_state(learner: Any, state: dict[str, Any], where: str) -> None:
         raise CheckpointError(f"checkpoint {where} does not match the networks: {err}") from err
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> tuple[Any, EnvConfig]:
-    """A checkpoint file or run folder (its `best.pt`) as a greedy policy.
+def load_policy(
+    path: str | Path, device: str = "cpu", greedy: bool = True
+) -> tuple[Any, EnvConfig]:
+    """A checkpoint file or run folder (its `best.pt`) as a policy.
+
+    `greedy=True` acts by masked argmax; False samples the actors' masked softmax (Gumbel,
+    seeded from the checkpoint's config, so evaluations stay reproducible): the stochastic
+    policy that training ran, and what the paper's training-episode coverage measures.
 
     Returns:
-        (`LearnedPolicy` with masked-argmax actions, per-env LSTM state reset at
-        `obs.first`; the `EnvConfig` it was trained on).
+        (`LearnedPolicy`, per-env LSTM state reset at `obs.first`; the `EnvConfig` it was
+        trained on).
 
     Raises:
         CheckpointError: unreadable, foreign or mismatched checkpoint.
@@ -200,4 +206,6 @@ def load_policy(path: str | Path, device: str = "cpu") -> tuple[Any, EnvConfig]:
     for net in learner.actors:
         net.eval()
     name = f"maddpg:{Path(data['path']).parent.name}/{Path(data['path']).name}"
-    return learner.policy(greedy=True, name=name), config.env
+    if not greedy:
+        name += ":sampled"
+    return learner.policy(greedy=greedy, name=name), config.env

@@ -106,6 +106,28 @@ def test_save_load_gives_bit_identical_actions(tmp_path: Path) -> None:
         obs_a, obs_b = core_a.step(act_a).obs, core_b.step(act_b).obs
 
 
+def test_sampled_policy_is_reproducible_and_inside_the_mask(tmp_path: Path) -> None:
+    cfg = tiny()
+    run_train(cfg, tmp_path / "run", episodes=8)
+    runs = []
+    for _ in range(2):
+        policy, _ = load_policy(tmp_path / "run" / "last.pt", greedy=False)
+        assert policy.name.endswith(":sampled")
+        core = CoverageCore(cfg.env, 4)
+        obs, acts = core.reset(3), []
+        for _ in range(15):
+            act = policy.act(obs, core.world)
+            assert np.take_along_axis(obs.mask, act[..., None], -1).all()
+            acts.append(act)
+            obs = core.step(act).obs
+        runs.append(np.stack(acts))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    greedy, _ = load_policy(tmp_path / "run" / "last.pt")
+    core = CoverageCore(cfg.env, 4)
+    obs = core.reset(3)
+    assert greedy.act(obs, core.world).shape == runs[0][0].shape
+
+
 def test_run_folder_loads_best_checkpoint(tmp_path: Path) -> None:
     cfg = tiny(train={"eval_every": 4})
     run_train(cfg, tmp_path / "run", episodes=8)
