@@ -348,6 +348,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plots", metavar="DIR", help="write heatmaps, curves and bars")
     parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
     parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+    parser.add_argument(
+        "--sample",
+        action="store_true",
+        help="checkpoints sample their masked softmax instead of taking the argmax",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.add_argument(
         "--markdown", action="store_true", help="print the table as Markdown with 95%% CIs"
@@ -479,9 +484,12 @@ def run(args: argparse.Namespace) -> int:
         reports = []
         seen: dict[str, int] = {}
         for spec in args.policy:
-            policy = resolve_policy(spec, env_config, seed=args.seed, device=args.device)
-            seen[spec] = seen.get(spec, 0) + 1
-            name = spec if seen[spec] == 1 else f"{spec}#{seen[spec]}"
+            policy = resolve_policy(
+                spec, env_config, seed=args.seed, device=args.device, sample=args.sample
+            )
+            label = f"{spec}:sampled" if policy.name.endswith(":sampled") else spec
+            seen[label] = seen.get(label, 0) + 1
+            name = label if seen[label] == 1 else f"{label}#{seen[label]}"
             t0 = time.perf_counter()
             rep = evaluate_policy(
                 policy,

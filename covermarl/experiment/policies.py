@@ -47,8 +47,11 @@ def check_compatible(trained: EnvConfig, target: EnvConfig, where: str = "checkp
         )
 
 
-def resolve_policy(spec: str, env_config: EnvConfig, seed: int = 0, device: str = "cpu") -> Policy:
-    """A planner by name (seeded with `seed`) or a checkpoint path as a greedy policy.
+def resolve_policy(
+    spec: str, env_config: EnvConfig, seed: int = 0, device: str = "cpu", sample: bool = False
+) -> Policy:
+    """A planner by name (seeded with `seed`) or a checkpoint path as a policy: greedy
+    (masked argmax) by default, sampling its masked softmax with `sample=True`.
 
     Raises `PolicySpecError` when `spec` is neither a planner nor an existing path or the
     checkpoint cannot be loaded, and `IncompatiblePolicyError` when the checkpoint's env
@@ -69,7 +72,7 @@ def resolve_policy(spec: str, env_config: EnvConfig, seed: int = 0, device: str 
     checkpoint = importlib.import_module("covermarl.experiment.checkpoint")
     unreadable = getattr(checkpoint, "CheckpointError", ())  # its error type, when defined
     try:
-        policy, trained = checkpoint.load_policy(path, device=device)
+        policy, trained = checkpoint.load_policy(path, device=device, greedy=not sample)
     except unreadable as err:
         raise PolicySpecError(f"cannot load checkpoint {spec}: {err}") from err
     check_compatible(trained, env_config, where=f"checkpoint {spec}")

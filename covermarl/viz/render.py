@@ -166,6 +166,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="FILE.gif", help="output GIF")
     parser.add_argument("--fps", type=float, default=4.0, help="frames per second")
     parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+    parser.add_argument(
+        "--sample",
+        action="store_true",
+        help="checkpoints sample their masked softmax instead of taking the argmax",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -176,7 +181,9 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         env_config = load_env_config(args.config, args.preset)
-        policy = resolve_policy(args.policy, env_config, seed=args.seed, device=args.device)
+        policy = resolve_policy(
+            args.policy, env_config, seed=args.seed, device=args.device, sample=args.sample
+        )
     except (ConfigError, PolicySpecError, FileNotFoundError) as err:
         print(f"covermarl render: error: {err}", file=sys.stderr)
         return 2

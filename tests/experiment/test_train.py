@@ -171,3 +171,26 @@ def test_cli_train_with_overrides(tmp_path: Path, capsys: pytest.CaptureFixture[
                str(tmp_path / "x")])  # fmt: skip
     assert rc == 1
     assert "bogus" in capsys.readouterr().out
+
+
+def test_checkpoint_evaluates_greedy_and_sampled_from_the_cli(tmp_path: Path) -> None:
+    import json
+
+    import yaml
+
+    cfg = tiny()
+    cfg_path = tmp_path / "c.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg.to_dict()))
+    train(cfg, tmp_path / "run", episodes=4, progress=False, tensorboard=False,
+          final_eval=False)  # fmt: skip
+    reports = {}
+    for flag in ([], ["--sample"]):
+        out = tmp_path / f"eval{len(flag)}.json"
+        rc = main(["evaluate", "--policy", str(tmp_path / "run"), "--config", str(cfg_path),
+                   "--episodes", "3", "--json", str(out), "--no-progress", *flag])  # fmt: skip
+        assert rc == 0
+        reports[len(flag)] = json.loads(out.read_text())
+    assert not reports[0]["policy"].endswith(":sampled")
+    assert reports[1]["policy"].endswith(":sampled")
+    for rep in reports.values():
+        assert 0.0 <= rep["summary"]["coverage_pct"]["mean"] <= 100.0
