@@ -82,6 +82,21 @@ def combine_td_errors(errors: object, eta: float = 0.9, mask: object = None) -> 
     return eta * masked.max(axis=1) + (1.0 - eta) * masked.sum(axis=1) / counts
 
 
+def missed_adds(storage: Storage, seen: int) -> int:
+    """Rows added to `storage` since a sampler had seen `seen` adds.
+
+    Raises:
+        RuntimeError: the storage went back in time (restored without its sampler).
+    """
+    missed = storage.steps_added - seen
+    if missed < 0:
+        raise RuntimeError(
+            "storage.steps_added went backwards; restore the sampler's state together "
+            "with the storage's"
+        )
+    return missed
+
+
 class PriorityCore:
     """PER bookkeeping over ``capacity`` flat leaves: tree, max priority, beta schedule.
 
@@ -289,12 +304,7 @@ class PrioritizedSampler:
             RuntimeError: the storage went back in time (restored without this sampler).
         """
         added = self.storage.steps_added
-        missed = added - self._seen
-        if missed < 0:
-            raise RuntimeError(
-                "storage.steps_added went backwards; restore the sampler's state together "
-                "with the storage's"
-            )
+        missed = missed_adds(self.storage, self._seen)
         if missed == 0:
             return
         cap, num_envs = self.storage.capacity_steps, self.storage.num_envs

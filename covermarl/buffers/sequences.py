@@ -34,7 +34,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from covermarl.buffers.prioritized import PriorityCore
+from covermarl.buffers.prioritized import PriorityCore, missed_adds
 from covermarl.buffers.storage import Storage, as_index_array, check_positive_int, check_rng
 
 __all__ = ["SequenceBatch", "SequenceSampler"]
@@ -156,12 +156,7 @@ class SequenceSampler:
             RuntimeError: the storage went back in time (restored without this sampler).
         """
         added = self.storage.steps_added
-        missed = added - self._seen
-        if missed < 0:
-            raise RuntimeError(
-                "storage.steps_added went backwards; restore the sampler's state together "
-                "with the storage's"
-            )
+        missed = missed_adds(self.storage, self._seen)
         if missed == 0:
             return
         self._seen = added
