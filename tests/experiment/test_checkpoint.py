@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from experiment_helpers import tiny_config
 
 from covermarl.algos.maddpg import MADDPG, NonFiniteLossError
 from covermarl.env.core import CoverageCore
@@ -19,20 +20,15 @@ torch.set_num_threads(1)
 
 
 def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
-    """A seconds-fast config: 4x4 open grid, 2 agents, 8-step episodes, tiny MLPs."""
-    base: dict[str, Any] = {
-        "env": {"height": 4, "width": 4, "n_static_obstacles": 0, "n_agents": 2,
-                "n_dynamic_obstacles": 0, "max_steps": 8, "observation": "pil", "window": 3},
-        "model": {"actor_hidden": [16], "critic_hidden": [16]},
-        "replay": {"capacity": 2000, "batch_size": 16},
-        "train": {"episodes": 8, "num_envs": 2, "warmup_steps": 20, "updates_per_step": 2,
-                  "eval_every": 0, "eval_episodes": 2, "checkpoint_every": 4,
-                  "save_replay": True, "log_every": 5},
+    """The shared tiny config with more updates, no periodic evaluation and the replay saved
+    in checkpoints (exact resume)."""
+    merged: dict[str, dict[str, Any]] = {
+        "train": {"updates_per_step": 2, "eval_every": 0, "save_replay": True},
         "eval": {"episodes": 2},
-    }  # fmt: skip
+    }
     for name, values in sections.items():
-        base[name] = {**base.get(name, {}), **values}
-    return ExperimentConfig.from_dict(base)
+        merged[name] = {**merged.get(name, {}), **values}
+    return tiny_config(**merged)
 
 
 FULL: dict[str, dict[str, Any]] = {

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from experiment_helpers import tiny_config
 
 from covermarl.cli import main
 from covermarl.experiment.config import ExperimentConfig
@@ -19,19 +20,8 @@ torch.set_num_threads(1)
 
 
 def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
-    """A seconds-fast config: 4x4 open grid, 2 agents, 8-step episodes, tiny MLPs."""
-    base: dict[str, Any] = {
-        "env": {"height": 4, "width": 4, "n_static_obstacles": 0, "n_agents": 2,
-                "n_dynamic_obstacles": 0, "max_steps": 8, "observation": "pil", "window": 3},
-        "model": {"actor_hidden": [16], "critic_hidden": [16]},
-        "replay": {"capacity": 2000, "batch_size": 16},
-        "train": {"episodes": 8, "num_envs": 2, "warmup_steps": 20, "updates_per_step": 1,
-                  "eval_every": 4, "eval_episodes": 2, "checkpoint_every": 4, "log_every": 5},
-        "eval": {"episodes": 3},
-    }  # fmt: skip
-    for name, values in sections.items():
-        base[name] = {**base.get(name, {}), **values}
-    return ExperimentConfig.from_dict(base)
+    """The shared tiny config (see experiment_helpers)."""
+    return tiny_config(**sections)
 
 
 def test_train_writes_the_run_folder(tmp_path: Path) -> None:
