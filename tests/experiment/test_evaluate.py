@@ -209,7 +209,7 @@ def test_resolve_policy_checks_checkpoint_compatibility(tmp_path, monkeypatch):
     ckpt.mkdir()
     trained = {"cfg": TINY.replace(window=5)}
 
-    def load_policy(path, device="cpu"):
+    def load_policy(path, device="cpu", greedy=True):
         assert str(path) == str(ckpt) and device == "cpu"
         return RandomPolicy(), trained["cfg"]
 
@@ -226,7 +226,7 @@ def test_resolve_policy_checks_checkpoint_compatibility(tmp_path, monkeypatch):
     class CheckpointError(RuntimeError):
         pass
 
-    def unreadable(path, device="cpu"):
+    def unreadable(path, device="cpu", greedy=True):
         raise CheckpointError("foreign file")
 
     fake.CheckpointError = CheckpointError  # type: ignore[attr-defined]

@@ -77,7 +77,7 @@ def test_gif_has_every_frame(tmp_path):
 
 
 def test_render_cli_writes_a_gif(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(P, "resolve_policy", lambda spec, cfg, seed=0, device="cpu": RandomPolicy())
+    monkeypatch.setattr(P, "resolve_policy", lambda spec, cfg, **kw: RandomPolicy())
     cfg = tmp_path / "c.yaml"
     cfg.write_text(yaml.safe_dump({"env": to_dict(TINY)}))
     out = tmp_path / "anim" / "ep.gif"
