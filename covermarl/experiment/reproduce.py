@@ -13,7 +13,9 @@ Pipeline (everything resumable through the sweep's `result.json` files):
 2. Planners: random, frontier, greedy and darp on the same maps of each setting, as trials of
    the same engine (`<out>/planners/<planner>_<setting>/seed_0`).
 3. `table1.md`: per setting, our held-out coverage as mean ± 95% CI across training seeds
-   (Student-t over the per-seed means) next to the paper's figure; planner rows (mean ± CI
+   (Student-t over the per-seed means) of the greedy and of the sampled policy (each trial
+   evaluates both, `heldout.json` / `heldout_sampled.json`) next to the paper's figure; planner
+   rows (mean ± CI
    over episodes); per-setting detail tables with makespans (steps to 95 / 100 % over the
    episodes that reached it, censored counts, the lower bound ceil((free - k) / k)), overlap and
    collisions; pictures: coverage-vs-step curves per setting and visitation heatmaps of the
@@ -71,6 +73,15 @@ PLANNERS: tuple[str, ...] = ("random", "frontier", "greedy", "darp")
 
 HELDOUT_FILE = "heldout.json"
 """The held-out evaluation report each reproduce trial writes into its run folder."""
+
+HELDOUT_SAMPLED_FILE = "heldout_sampled.json"
+"""The same held-out evaluation of the stochastic (sampled masked softmax) policy."""
+
+VARIANTS: dict[str, tuple[str, str]] = {
+    "greedy": ("summary", "heldout"),
+    "sampled": ("summary_sampled", "heldout_sampled"),
+}
+"""Policy variant -> (summary key, report-path key) in a reproduce trial's result."""
 
 QUICK_OVERRIDES: tuple[str, ...] = (
     "train.episodes=4",
@@ -216,29 +227,35 @@ def reproduce_trial(
 ) -> dict[str, Any]:
     """Train (see `train_trial`), then evaluate the best checkpoint on the setting's maps.
 
-    Writes the report (with per-episode curves and visit maps) to `<run_dir>/heldout.json`;
-    the returned `summary` is that report's summary (so the sweep aggregates held-out
-    metrics of the shared maps, not the config's own final evaluation).
+    Both policies of the checkpoint play the same maps (same `eval_seed`, `eval_episodes`):
+    greedy (masked argmax), report with per-episode curves and visit maps in
+    `<run_dir>/heldout.json`, and sampled (masked softmax, seeded by the checkpoint), report
+    in `<run_dir>/heldout_sampled.json`. The returned `summary` is the greedy report's summary
+    (so the sweep aggregates held-out metrics of the shared maps, not the config's own final
+    evaluation); `summary_sampled` is the sampled one's.
     """
     from covermarl.experiment.checkpoint import load_policy
     from covermarl.experiment.evaluate import evaluate_policy
 
     t0 = time.perf_counter()
     result = train_trial(config_path, seed, run_dir, overrides, final_eval=False)
-    policy, env = load_policy(run_dir)
-    report = evaluate_policy(
-        policy,
-        env,
-        eval_episodes,
-        seed=eval_seed,
-        policy_name=f"{Path(config_path).stem}/seed_{seed}",
-        keep_episodes=True,
-        record_visits=True,
-    )
-    write_json_atomic(Path(run_dir) / HELDOUT_FILE, report)
+    name = f"{Path(config_path).stem}/seed_{seed}"
+    for variant, fname in (("greedy", HELDOUT_FILE), ("sampled", HELDOUT_SAMPLED_FILE)):
+        policy, env = load_policy(run_dir, greedy=variant == "greedy")
+        report = evaluate_policy(
+            policy,
+            env,
+            eval_episodes,
+            seed=eval_seed,
+            policy_name=name if variant == "greedy" else f"{name}/sampled",
+            keep_episodes=True,
+            record_visits=True,
+        )
+        write_json_atomic(Path(run_dir) / fname, report)
+        summary_key, report_key = VARIANTS[variant]
+        result[summary_key] = _scalar_summary(report["summary"])
+        result[report_key] = str(Path(run_dir) / fname)
     result["trial_wall_s"] = time.perf_counter() - t0
-    result["summary"] = _scalar_summary(report["summary"])
-    result["heldout"] = str(Path(run_dir) / HELDOUT_FILE)
     return result
 
 
@@ -323,21 +340,36 @@ class MethodResult:
     """Failed trials of the row."""
 
 
-def _load_reports(records: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def _load_reports(
+    records: Sequence[Mapping[str, Any]], variant: str = "greedy"
+) -> list[dict[str, Any]]:
+    """The held-out reports of `variant` of the finished records that have one."""
+    summary_key, report_key = VARIANTS[variant]
     reports = []
     for rec in records:
-        if rec["status"] == "failed" or not rec.get("result"):
+        res = rec.get("result")
+        # a trial cached from before the sampled evaluation existed has no sampled keys
+        if rec["status"] == "failed" or not res or summary_key not in res or report_key not in res:
             continue
-        path = Path(rec["result"]["heldout"])
+        path = Path(res[report_key])
         if not path.is_file():  # run folder on another machine (Ray cluster without NFS)
             continue
         reports.append(json.loads(path.read_text()))
     return reports
 
 
-def method_result(label: str, records: Sequence[Mapping[str, Any]], across: str) -> MethodResult:
-    """Pool the held-out reports of `records`; `across` = "seeds" or "episodes" for the CI."""
-    reports = _load_reports(records)
+def method_result(
+    label: str, records: Sequence[Mapping[str, Any]], across: str, variant: str = "greedy"
+) -> MethodResult:
+    """Pool the held-out reports of `records`; `across` = "seeds" or "episodes" for the CI.
+
+    variant: which policy's reports (a key of VARIANTS): "greedy" (`summary`, heldout.json)
+    or "sampled" (`summary_sampled`, heldout_sampled.json); records without it are skipped,
+    so a row whose trials all lack it has `n_trials == 0` (rendered "–").
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown policy variant {variant!r}; variants: {list(VARIANTS)}")
+    reports = _load_reports(records, variant)
     episodes = [ep for rep in reports for ep in rep["episodes"]]
     if across == "seeds":
         coverage = stat_of([float(rep["summary"]["coverage_pct"]["mean"]) for rep in reports])
@@ -398,24 +430,33 @@ def render_table1(
     lower_bounds: Mapping[str, int],
     header: str,
     figures: Mapping[str, list[str]],
+    sampled: Mapping[str, Mapping[str, MethodResult]] | None = None,
 ) -> str:
     """The Markdown of table1.md.
 
-    learned: setting -> config name -> result (family order as given); planners: setting ->
-    planner -> result; lower_bounds: setting -> ceil((free - k) / k); figures: setting ->
-    relative picture paths.
+    learned: setting -> config name -> result (greedy policy; family order as given);
+    planners: setting -> planner -> result; lower_bounds: setting -> ceil((free - k) / k);
+    figures: setting -> relative picture paths; sampled: setting -> Table 1 config name ->
+    result of the sampled policy (rows "<family>, sampled, this code"; missing: "–").
     """
     settings = list(learned)
+    sampled = sampled if sampled is not None else {}
+    # (row-name infix, results) of the learned policy variants, greedy first
+    variants = [("", learned), (", sampled", sampled)]
     cols = " | ".join(s.replace("_", " ") for s in settings)
     lines = [header, "", "## Coverage % on held-out maps (Table 1)", ""]
     lines += [f"| method | {cols} |", "|---|" + "---:|" * len(settings)]
     for family in ("maddpg_pil", "ours_etr"):
         paper = [f"{PAPER[family][s]:.2f}" if s in PAPER[family] else "–" for s in settings]
         lines.append(f"| {METHOD_LABELS[family]}, paper | " + " | ".join(paper) + " |")
-        ours = [_cov_cell(learned[s].get(f"{family}_{s}")) for s in settings]
-        lines.append(f"| {METHOD_LABELS[family]}, this code | " + " | ".join(ours) + " |")
-        diff = [_diff_cell(learned[s].get(f"{family}_{s}"), PAPER[family].get(s)) for s in settings]
-        lines.append(f"| {METHOD_LABELS[family]}, this code − paper | " + " | ".join(diff) + " |")
+        for infix, results in variants:
+            mine = [results.get(s, {}).get(f"{family}_{s}") for s in settings]
+            ours = [_cov_cell(res) for res in mine]
+            pairs = zip(mine, settings, strict=True)
+            diff = [_diff_cell(res, PAPER[family].get(s)) for res, s in pairs]
+            name = f"| {METHOD_LABELS[family]}{infix}, this code"
+            lines.append(f"{name} | " + " | ".join(ours) + " |")
+            lines.append(f"{name} − paper | " + " | ".join(diff) + " |")
     for name in PLANNERS:
         row = [_cov_cell(planners.get(s, {}).get(name)) for s in settings]
         lines.append(f"| planner: {name} | " + " | ".join(row) + " |")
@@ -424,6 +465,12 @@ def render_table1(
         "Learned rows: mean ± 95% CI (Student-t) across training seeds of each seed's held-out "
         "mean coverage; planner rows: mean ± 95% CI across the same held-out episodes. The "
         "paper reports single numbers (no seeds, no intervals).",
+        "",
+        '"this code" rows run the trained actors greedily (masked argmax); "sampled" rows '
+        "run the same checkpoints on the same maps sampling their masked softmax (the "
+        "stochastic policy of training, which the paper's coverage \"recorded over 5000 "
+        'episodes" measures); "–": no trial with that evaluation (e.g. cached from an older '
+        "run).",
     ]
     for s in settings:
         lines += [
@@ -436,9 +483,13 @@ def render_table1(
             "| lower bound | overlap ratio | collisions |",
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
         ]
-        rows = [*learned[s].items(), *planners.get(s, {}).items()]
-        for name, res in rows:
-            n = f"{res.n_trials} seeds" if name in learned[s] else f"{len(res.episodes)} ep"
+        rows: list[tuple[str, MethodResult, bool]] = [
+            *((name, res, True) for name, res in learned[s].items()),
+            *((name, res, True) for name, res in sampled.get(s, {}).items()),
+            *((name, res, False) for name, res in planners.get(s, {}).items()),
+        ]
+        for _, res, is_learned in rows:
+            n = f"{res.n_trials} seeds" if is_learned else f"{len(res.episodes)} ep"
             lines.append(
                 "| "
                 + " | ".join(
@@ -576,10 +627,15 @@ def reproduce_table1(
 
     settings = [s for s in SETTINGS if s in envs] + sorted(s for s in envs if s not in SETTINGS)
     learned: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
+    sampled: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
     for e in entries:
         recs = [r for r in sweep.records if r["config"] == e.name]
         label = METHOD_LABELS.get(e.family, f"ablation: {e.name}")
         learned[e.setting][e.name] = method_result(label, recs, across="seeds")
+        if e.family in METHOD_LABELS:
+            sampled[e.setting][e.name] = method_result(
+                f"{label}, sampled, this code", recs, across="seeds", variant="sampled"
+            )
     planners: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
     for (name, s), p in planner_files.items():
         recs = [r for r in planner_sweep.records if r["config"] == p.stem]
@@ -617,7 +673,7 @@ def reproduce_table1(
             + (f"; {n_failed} trial(s) failed (see sweep/trials.json)" if n_failed else ""),
         ]
     )
-    text = render_table1(learned, planners, lower_bounds, header, figures)
+    text = render_table1(learned, planners, lower_bounds, header, figures, sampled)
     path = out / "table1.md"
     write_text_atomic(path, text)
     return path

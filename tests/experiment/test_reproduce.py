@@ -115,25 +115,35 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         "MADDPG (PIL), paper",
         "MADDPG (PIL), this code",
         "MADDPG (PIL), this code − paper",
+        "MADDPG (PIL), sampled, this code",
+        "MADDPG (PIL), sampled, this code − paper",
         "Our approach (ETR), paper",
         "Our approach (ETR), this code",
         "Our approach (ETR), this code − paper",
+        "Our approach (ETR), sampled, this code",
+        "Our approach (ETR), sampled, this code − paper",
         *(f"planner: {p}" for p in PLANNERS),
     ]
     assert all(len(r) == 1 + len(SETTINGS) for r in main)
     assert [float(c) for c in main[0][1:]] == [PAPER["maddpg_pil"][s] for s in SETTINGS]
-    assert [float(c) for c in main[3][1:]] == [PAPER["ours_etr"][s] for s in SETTINGS]
+    assert [float(c) for c in main[5][1:]] == [PAPER["ours_etr"][s] for s in SETTINGS]
     for i, row in enumerate(main):
         for j, cell in enumerate(row[1:]):
-            if i in (2, 5):  # this code - paper, in points
+            if row[0].endswith("− paper"):  # the row above minus the family's paper row
                 mine = float(main[i - 1][j + 1].split(" ")[0])
-                assert float(cell) == pytest.approx(mine - float(main[i - 2][j + 1]), abs=0.011)
+                paper_row = main[0] if i < 5 else main[5]
+                assert float(cell) == pytest.approx(mine - float(paper_row[j + 1]), abs=0.011)
             else:
                 assert re.fullmatch(r"\d+\.\d\d( ± \d+\.\d\d)?", cell), (row[0], cell)
     for s in SETTINGS:
         detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
         n_learned = 3 if s == "10x10_w3" else 2
-        assert len(detail) == n_learned + len(PLANNERS)
+        assert len(detail) == n_learned + 2 + len(PLANNERS)  # + the 2 sampled Table 1 rows
+        sampled_labels = [r[0] for r in detail[n_learned : n_learned + 2]]
+        assert sampled_labels == [
+            "MADDPG (PIL), sampled, this code",
+            "Our approach (ETR), sampled, this code",
+        ]
         for row in detail:
             assert len(row) == 9 and "–" not in row, row
             assert row[4].endswith("/2 censored)") and row[5].endswith("/2 censored)")
@@ -149,10 +159,23 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         (out / "planners" / "greedy_10x10_w3" / "seed_0" / "heldout.json").read_text()
     )
     assert [e["seed"] for e in rep["episodes"]] == [e["seed"] for e in planner["episodes"]]
-    cov = float(main[4][1])
+    cov = float(main[6][1])
     assert cov == pytest.approx(rep["summary"]["coverage_pct"]["mean"], abs=0.006)
+    # the sampled rows aggregate the sampled policy's reports on the same maps
+    trial = out / "sweep" / "ours_etr_10x10_w3" / "seed_0"
+    rep_s = json.loads((trial / "heldout_sampled.json").read_text())
+    assert [e["seed"] for e in rep_s["episodes"]] == [e["seed"] for e in rep["episodes"]]
+    cov_s = float(main[8][1])
+    assert cov_s == pytest.approx(rep_s["summary"]["coverage_pct"]["mean"], abs=0.006)
+    result = json.loads((trial / "result.json").read_text())
+    assert result["summary_sampled"] == {
+        k: v for k, v in rep_s["summary"].items() if k != "coverage_curve"
+    }
+    # a trial cached from an older run (no sampled evaluation) renders "–", greedy unchanged
+    del result["summary_sampled"], result["heldout_sampled"]
+    (trial / "result.json").write_text(json.dumps(result))
     # a rerun does no new training
-    before = (out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "result.json").stat().st_mtime_ns
+    before = (trial / "result.json").stat().st_mtime_ns
     reproduce_table1(
         out,
         quick=True,
@@ -161,8 +184,15 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         progress=False,
         overrides=["train.warmup_steps=8"],
     )
-    after = (out / "sweep" / "ours_etr_10x10_w3" / "seed_0" / "result.json").stat().st_mtime_ns
+    after = (trial / "result.json").stat().st_mtime_ns
     assert before == after
+    rerun = (out / "table1.md").read_text()
+    main2 = _first_table(rerun, "## Coverage % on held-out maps (Table 1)")
+    assert main2[8][1] == "–" and main2[9][1] == "–"  # ETR sampled 10x10 w3, and its − paper
+    assert main2[6][1] == main[6][1] and main2[8][2:] == main[8][2:]
+    detail2 = _first_table(rerun, "## Setting 10x10 w3")
+    assert detail2[4][0] == "Our approach (ETR), sampled, this code"
+    assert detail2[4][1] == "0 seeds" and detail2[4][2] == "–"
     statuses = {
         t["status"] for t in json.loads((out / "sweep" / "trials.json").read_text())["trials"]
     }
@@ -181,12 +211,12 @@ def test_cli_quick_on_the_paper_configs(tmp_path: Path, capsys: pytest.CaptureFi
     text = (out / "table1.md").read_text()
     assert text.startswith("# Table 1 reproduction (--quick smoke budget")
     main_rows = _first_table(text, "## Coverage % on held-out maps (Table 1)")
-    assert len(main_rows) == 6 + len(PLANNERS)
+    assert len(main_rows) == 10 + len(PLANNERS)
     assert all(len(r) == 1 + len(SETTINGS) and "–" not in r for r in main_rows)
     entries = table1_configs()
     for s in SETTINGS:
         detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
         n_learned = sum(1 for e in entries if e.setting == s)
-        assert len(detail) == n_learned + len(PLANNERS)
+        assert len(detail) == n_learned + 2 + len(PLANNERS)
         assert all("–" not in row for row in detail)
     assert "written:" in capsys.readouterr().out
