@@ -23,6 +23,8 @@ MOVES = tuple(range(4))
 """The four move actions (Up, Down, Left, Right); NoOp is `NOOP`."""
 
 _RANDOM_AFTER = 3  # blocked steps before an agent takes a random free step
+_BACKOFF_AFTER = 2  # steps waited on a dynamic obstacle before an agent backs off
+_BACKOFF_HOLD = 20  # at most so many steps a backed-off agent then keeps clear
 
 
 def neighbour_table(height: int, width: int) -> np.ndarray:
@@ -176,6 +178,7 @@ def plan_moves(
     visits: np.ndarray,
     stuck: np.ndarray,
     rng: np.random.Generator,
+    hold: np.ndarray | None = None,
 ) -> np.ndarray:
     """One env's actions (k,) int64 taking each agent one step towards its target.
 
@@ -183,7 +186,9 @@ def plan_moves(
     passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 =
     none); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
     visits (N,) int (prefers uncovered cells between equal steps); stuck (k,) int64 consecutive
-    blocked steps per agent, updated in place; rng for the last-resort random step.
+    blocked steps per agent, updated in place; rng for the last-resort random step; hold (k,)
+    int64 steps each agent still keeps clear after backing off, updated in place (None: no
+    back-off memory across steps).
 
     An agent without a target (or whose target a dynamic obstacle holds) stays, except that it
     steps aside when it stands on every shortest step of another agent, and steps away from a
@@ -196,6 +201,13 @@ def plan_moves(
     a cell a dynamic obstacle holds now. A blocked shortest step is replaced by a BFS detour on
     the map with those cells blocked when it costs at most 2 extra steps (any detour after 2
     blocked steps, a random free step after 3); otherwise the agent waits.
+
+    Dead ends: an agent that has waited `_BACKOFF_AFTER` steps on a next cell a dynamic
+    obstacle holds (no detour), or that steps away from one holding its target, backs off one
+    cell, away from the obstacle, to a cell from which its target stays reachable, then keeps
+    clear (stays, or backs off further if the obstacle follows) for up to `_BACKOFF_HOLD`
+    steps, until its target is reachable around the dynamic obstacles again; an obstacle in
+    a pocket whose only exit the waiting agent blocked can leave this way.
     """
     k = len(pos)
     shape = passable.shape
@@ -234,17 +246,42 @@ def plan_moves(
         if steps and len(idle) == len(steps):
             for j in idle:
                 yield_to.setdefault(j, t)
+    if hold is None:
+        hold = np.zeros(k, dtype=np.int64)
     for i in range(k):
         cur, t = int(pos[i]), int(targets[i])
         if not mask[i, :4].any() or t == cur:
             stuck[i] = 0
+            hold[i] = 0
             continue
         options = [
             a for a in MOVES
             if mask[i, a] and free_for(i, cur, int(neighbours[cur, a]))
         ]  # fmt: skip
         choice = -1
-        if t >= 0 and dyn[t]:
+        if hold[i] > 0 and t >= 0:
+            open_ = passable & ~dyn
+            open_[cur] = True
+            if distances_from(open_.reshape(shape), [cur])[0, t] < UNREACHABLE:
+                hold[i] = 0  # the obstacles left the way: go on
+        if hold[i] > 0 and i not in yield_to:
+            # keeping clear after a back-off: stay, or retreat again from an obstacle that
+            # followed to an adjacent cell
+            hold[i] -= 1
+            stuck[i] = 0
+            adjacent = neighbours[cur][neighbours[cur] >= 0]
+            if options and dyn[adjacent].any():
+                away = t if t >= 0 else cur
+                choice = _back_off(cur, away, options, neighbours, dist, dyn_rc, width)
+            if choice >= 0:
+                n = int(neighbours[cur, choice])
+                actions[i] = choice
+                claimed.add(n)
+                if not reach[n]:
+                    leaving[cur] = n
+            continue
+        under = t >= 0 and bool(dyn[t])
+        if under:
             t = -1  # the target is under a dynamic obstacle: wait for it like an idle agent
         if t < 0:
             # nothing to chase: give room to nearby dynamic obstacles (one trapped in a dead
@@ -257,6 +294,9 @@ def plan_moves(
                                                      >= dist[cur, away], -a))  # fmt: skip
             elif dyn_rc.size and options:
                 choice = _give_room(cur, options, neighbours, dyn_rc, width)
+                if choice >= 0:
+                    # do not come straight back: the obstacle needs the cells behind too
+                    hold[i] = _BACKOFF_HOLD
             if choice >= 0:
                 n = int(neighbours[cur, choice])
                 actions[i] = choice
@@ -281,7 +321,18 @@ def plan_moves(
             a_best = int(np.argmin(d_opt))
             if d_opt[a_best] < UNREACHABLE and (d_opt[a_best] + 1 <= d_cur + 2 or stuck[i] >= 2):
                 choice = options[a_best]
-        elif options and stuck[i] >= _RANDOM_AFTER:
+        if (
+            choice < 0 and options and stuck[i] >= _BACKOFF_AFTER and dyn_rc.size
+            and any(dyn[neighbours[cur, a]] for a in MOVES
+                    if mask[i, a] and neighbours[cur, a] >= 0
+                    and dist[neighbours[cur, a], t] == d_cur - 1)
+        ):  # fmt: skip
+            # a dynamic obstacle holds the next cell and may have no way out but through this
+            # agent (a dead end): back off so it can leave, then keep clear for a while
+            choice = _back_off(cur, t, options, neighbours, dist, dyn_rc, width)
+            if choice >= 0:
+                hold[i] = _BACKOFF_HOLD
+        if choice < 0 and options and stuck[i] >= _RANDOM_AFTER:
             # blocked for long (e.g. a crowd around an obstacle in a dead end): a random
             # free step breaks the deadlock
             choice = options[int(rng.integers(len(options)))]
@@ -295,6 +346,32 @@ def plan_moves(
         if not reach[n]:
             leaving[cur] = n
     return actions
+
+
+def _back_off(
+    cur: int,
+    target: int,
+    options: list[int],
+    neighbours: np.ndarray,
+    dist: np.ndarray,
+    dyn_rc: np.ndarray,
+    width: int,
+) -> int:
+    """The option (move action) to a cell from which `target` stays reachable on `dist`
+    (N,N) and that is farthest (Manhattan) from the nearest dynamic obstacle `dyn_rc` (m',2),
+    if farther than `cur`; ties: nearer the target, then the lower action. -1 when none."""
+
+    def gap(cell: int) -> int:
+        r, c = divmod(cell, width)
+        return int(np.abs(dyn_rc - np.array([r, c])).sum(-1).min())
+
+    now = gap(cur)
+    ok = [a for a in options if dist[neighbours[cur, a], target] < UNREACHABLE]
+    ok = [a for a in ok if gap(int(neighbours[cur, a])) > now]
+    if not ok:
+        return -1
+    return min(ok, key=lambda a: (-gap(int(neighbours[cur, a])),
+                                  int(dist[neighbours[cur, a], target]), a))  # fmt: skip
 
 
 def _give_room(

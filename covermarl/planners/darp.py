@@ -4,7 +4,8 @@ Knowledge: the full static map (`world.static`) and the agents' start cells, rea
 episode starts (`obs.first`); while following its path an agent also reads the shared
 visitation map (`world.visits`, to skip cells already covered), the other agents' cells and the
 dynamic obstacles' current cells (to step around them). Regions are not re-divided when a
-battery runs out: that agent's remaining cells stay uncovered (plain DARP has no re-planning).
+battery runs out (plain DARP has no re-planning); that agent's remaining cells are left to
+agents whose own paths are done (see Execution).
 
 **Division** (`darp_regions`): each free cell goes to the agent minimising E_i(x) + b_i, where
 E_i is the BFS distance from agent i's start on the static map and b_i a per-agent bias. The
@@ -30,7 +31,9 @@ cell instead; a cell blocked for more than `_PATIENCE` steps is deferred: the ag
 along its path and returns to its deferred cells, nearest first, when the path is done. It
 steps there along a BFS shortest path (one cell when it is the next path cell), waiting for or
 detouring around dynamic obstacles and other agents as in `covermarl.planners.greedy`. An
-agent whose path is done NoOps (giving room to dynamic obstacles).
+agent whose path is done falls back to the greedy behaviour: it heads for the nearest
+uncovered free cell no other agent targets (de-conflicted as in greedy), so it helps with
+cells left in other regions; with none left it NoOps (giving room to dynamic obstacles).
 
 Makespan lower bound for any planner: ceil((F - k) / k) steps for F free cells (the k start
 cells are covered at reset and each step covers at most k cells).
@@ -50,6 +53,7 @@ from covermarl.planners._grid import (
     BatchPlanner,
     DistanceCache,
     agent_cells,
+    assign_targets,
     detour_rows,
     distances_from,
     dynamic_cells,
@@ -253,6 +257,7 @@ class DarpPlanner(BatchPlanner):
         self._flat: list[list[np.ndarray]] = []  # paths as flat cells
         self._ptr = np.zeros((0, env_config.n_agents), dtype=np.int64)
         self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
+        self._hold = np.zeros((0, env_config.n_agents), dtype=np.int64)  # back-off steps left
         self._wait = np.zeros((0, env_config.n_agents), dtype=np.int64)  # blocked steps
         self._deferred: list[list[list[int]]] = []  # path cells put off until the end
 
@@ -265,6 +270,7 @@ class DarpPlanner(BatchPlanner):
         self._flat = [[np.zeros(0, dtype=np.int64) for _ in range(k)] for _ in range(num_envs)]
         self._ptr = np.zeros((num_envs, k), dtype=np.int64)
         self._stuck = np.zeros((num_envs, k), dtype=np.int64)
+        self._hold = np.zeros((num_envs, k), dtype=np.int64)
         self._wait = np.zeros((num_envs, k), dtype=np.int64)
         self._deferred = [[[] for _ in range(k)] for _ in range(num_envs)]
 
@@ -279,6 +285,7 @@ class DarpPlanner(BatchPlanner):
         ]
         self._ptr[e] = 0
         self._stuck[e] = 0
+        self._hold[e] = 0
         self._wait[e] = 0
         self._deferred[e] = [[] for _ in range(self.config.n_agents)]
 
@@ -345,6 +352,40 @@ class DarpPlanner(BatchPlanner):
                 target = min(free, key=lambda c: (int(dist[pos[i], c]), c))
         return target
 
+    def _help(
+        self,
+        e: int,
+        obs: Observation,
+        world: World,
+        dist: np.ndarray,
+        passable: np.ndarray,
+        dyn: np.ndarray,
+        pos: np.ndarray,
+        visits: np.ndarray,
+        targets: np.ndarray,
+    ) -> None:
+        """Greedy fallback, in place on `targets` (k,): agents of env e whose path is done
+        (target -1, alive, able to move) are matched to the nearest uncovered free cells no
+        other agent targets (`assign_targets`, blocked agents measuring around obstacles), as
+        in `covermarl.planners.greedy`, instead of idling while cells are left."""
+        idle = np.flatnonzero((targets < 0) & world.alive[e] & obs.mask[e, :, :4].any(-1))
+        if not idle.size:
+            return
+        taken = np.zeros(visits.size, dtype=bool)
+        taken[targets[targets >= 0]] = True
+        cand = np.flatnonzero(passable.ravel() & (visits == 0) & ~dyn & ~taken)
+        if not cand.size:
+            return
+        rows = dist[pos[idle]]  # (k',N)
+        blocked = np.flatnonzero(self._stuck[e, idle] > 0)
+        if blocked.size:
+            rows = rows.copy()
+            rows[blocked] = detour_rows(dist, passable, dyn, pos, idle[blocked])
+        cost = rows[:, cand].astype(np.float64)  # (k',T)
+        cost[cost >= UNREACHABLE] = np.inf
+        pick = assign_targets(cost)
+        targets[idle] = np.where(pick >= 0, cand[np.maximum(pick, 0)], -1)
+
     def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
         passable = ~world.static[e]
         dead = ~world.alive[e]
@@ -358,7 +399,8 @@ class DarpPlanner(BatchPlanner):
         for i in range(k):
             if world.alive[e, i]:
                 targets[i] = self._next_target(e, i, dist, passable, dyn, pos, visits)
+        self._help(e, obs, world, dist, passable, dyn, pos, visits, targets)
         return plan_moves(
             dist, self.neighbours, passable, pos, targets, obs.mask[e], dyn, visits,
-            self._stuck[e], self.rng,
+            self._stuck[e], self.rng, self._hold[e],
         )  # fmt: skip

@@ -43,14 +43,17 @@ class GreedyPlanner(BatchPlanner):
         super().__init__(env_config, seed)
         self._caches: list[DistanceCache] = []
         self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
+        self._hold = np.zeros((0, env_config.n_agents), dtype=np.int64)  # back-off steps left
 
     def _resize(self, num_envs: int) -> None:
         super()._resize(num_envs)
         self._caches = [DistanceCache() for _ in range(num_envs)]
         self._stuck = np.zeros((num_envs, self.config.n_agents), dtype=np.int64)
+        self._hold = np.zeros((num_envs, self.config.n_agents), dtype=np.int64)
 
     def _reset_env(self, e: int, obs: Observation, world: World) -> None:
-        self._stuck[e] = 0  # the distance cache notices a new map by itself
+        self._stuck[e] = 0
+        self._hold[e] = 0  # the distance cache notices a new map by itself
 
     # --- what the planner knows (frontier overrides these) ------------------------------
     def _passable(self, e: int, world: World) -> np.ndarray:
@@ -106,5 +109,5 @@ class GreedyPlanner(BatchPlanner):
         visits = world.visits[e].ravel()
         return plan_moves(
             dist, self.neighbours, passable, pos, targets, obs.mask[e], dyn, visits,
-            self._stuck[e], self.rng,
+            self._stuck[e], self.rng, self._hold[e],
         )  # fmt: skip
