@@ -50,6 +50,7 @@ from covermarl.env.types import Observation, World
 from covermarl.experiment.config import AlgoConfig, CuriosityConfig, ModelConfig
 from covermarl.exploration.curiosity import CuriosityModule
 from covermarl.models import ActorNet, CriticNet, build_actor, build_critic
+from covermarl.models.mlp import Hidden
 
 __all__ = ["MADDPG", "Batch", "Dims", "LearnedPolicy", "NonFiniteLossError"]
 
@@ -112,6 +113,22 @@ class Batch:
 def _flat2(x: torch.Tensor) -> torch.Tensor:
     """(T, B, ...) -> (T * B, ...)."""
     return x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
+
+
+def _agent_hidden(hidden: AgentHidden, i: int) -> Hidden:
+    """Agent i's (h, c) rows (N,H) of a per-agent hidden state (N,k,H), or None."""
+    return None if hidden is None else (hidden[0][:, i], hidden[1][:, i])
+
+
+def _stack_agents(
+    results: list[tuple[torch.Tensor, Hidden]], dim: int
+) -> tuple[torch.Tensor, AgentHidden]:
+    """Per-agent (logits, hidden) -> logits stacked on `dim`, hidden stacked on axis 1."""
+    logits = torch.stack([r[0] for r in results], dim)
+    hs = [r[1] for r in results if r[1] is not None]
+    if not hs:
+        return logits, None
+    return logits, (torch.stack([h[0] for h in hs], 1), torch.stack([h[1] for h in hs], 1))
 
 
 def _actor(nets: nn.ModuleList, i: int) -> ActorNet:
@@ -226,16 +243,8 @@ class MADDPG:
             logits, h_new = nets[0](_flat2(grid), _flat2(vector), h, self._agent_ids(n))
             out_h = None if h_new is None else (h_new[0].view(n, k, -1), h_new[1].view(n, k, -1))
             return logits.view(n, k, -1), out_h
-        outs, hs, cs = [], [], []
-        for i in range(k):
-            hi = None if hidden is None else (hidden[0][:, i], hidden[1][:, i])
-            logits_i, h_new = nets[i](grid[:, i], vector[:, i], hi)
-            outs.append(logits_i)
-            if h_new is not None:
-                hs.append(h_new[0])
-                cs.append(h_new[1])
-        new_hidden = (torch.stack(hs, 1), torch.stack(cs, 1)) if hs else None
-        return torch.stack(outs, 1), new_hidden
+        steps = [nets[i](grid[:, i], vector[:, i], _agent_hidden(hidden, i)) for i in range(k)]
+        return _stack_agents(steps, dim=1)
 
     def actor_sequence(
         self,
@@ -260,18 +269,13 @@ class MADDPG:
             logits, h = _actor(nets, 0).forward_sequence(g, v, f, h0, self._agent_ids(n))
             out_h = None if h is None else (h[0].view(n, k, -1), h[1].view(n, k, -1))
             return logits.view(t, n, k, -1), out_h
-        outs, hs, cs = [], [], []
-        for i in range(k):
-            hi = None if hidden0 is None else (hidden0[0][:, i], hidden0[1][:, i])
-            logits_i, h = _actor(nets, i).forward_sequence(
-                grid[:, :, i], vector[:, :, i], first, hi
+        runs = [
+            _actor(nets, i).forward_sequence(
+                grid[:, :, i], vector[:, :, i], first, _agent_hidden(hidden0, i)
             )
-            outs.append(logits_i)
-            if h is not None:
-                hs.append(h[0])
-                cs.append(h[1])
-        new_hidden = (torch.stack(hs, 1), torch.stack(cs, 1)) if hs else None
-        return torch.stack(outs, 2), new_hidden
+            for i in range(k)
+        ]
+        return _stack_agents(runs, dim=2)
 
     def critic_forward(
         self,
