@@ -231,6 +231,15 @@ def plan_moves(
             return True
         return j < i and n in leaving and leaving[n] != cur
 
+    def take(i: int, cur: int, choice: int) -> None:
+        """Commit agent i's move: claim its next cell, and note a sure departure from cur
+        (no dynamic obstacle can step in) so higher-index agents may follow into it."""
+        n = int(neighbours[cur, choice])
+        actions[i] = choice
+        claimed.add(n)
+        if not reach[n]:
+            leaving[cur] = n
+
     width = shape[1]
     dyn_rc = np.stack(np.divmod(dyn_cells, width), axis=-1)  # (m',2)
     # an idle agent (no target) standing on every shortest step of a busy one is asked to
@@ -274,11 +283,7 @@ def plan_moves(
                 away = t if t >= 0 else cur
                 choice = _back_off(cur, away, options, neighbours, dist, dyn_rc, width)
             if choice >= 0:
-                n = int(neighbours[cur, choice])
-                actions[i] = choice
-                claimed.add(n)
-                if not reach[n]:
-                    leaving[cur] = n
+                take(i, cur, choice)
             continue
         under = t >= 0 and bool(dyn[t])
         if under:
@@ -298,11 +303,7 @@ def plan_moves(
                     # do not come straight back: the obstacle needs the cells behind too
                     hold[i] = _BACKOFF_HOLD
             if choice >= 0:
-                n = int(neighbours[cur, choice])
-                actions[i] = choice
-                claimed.add(n)
-                if not reach[n]:
-                    leaving[cur] = n
+                take(i, cur, choice)
             continue
         d_cur = int(dist[cur, t])
         best = [a for a in options if dist[neighbours[cur, a], t] == d_cur - 1]
@@ -340,11 +341,7 @@ def plan_moves(
             stuck[i] += 1
             continue
         stuck[i] = 0
-        n = int(neighbours[cur, choice])
-        actions[i] = choice
-        claimed.add(n)
-        if not reach[n]:
-            leaving[cur] = n
+        take(i, cur, choice)
     return actions
 
 
