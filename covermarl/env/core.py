@@ -36,16 +36,6 @@ def _copy(value: Any) -> Any:
     return value.copy() if isinstance(value, np.ndarray) else value
 
 
-def _row_sum(x: np.ndarray) -> np.ndarray:
-    """(E,k) -> (E,) int64 sum over agents; column adds beat a short-axis reduction."""
-    if x.shape[1] > 8:
-        return x.sum(-1, dtype=np.int64)
-    out = x[:, 0].astype(np.int64)
-    for j in range(1, x.shape[1]):
-        out += x[:, j]
-    return out
-
-
 class EnvStateError(RuntimeError):
     """The environment was used out of order (e.g. step before reset)."""
 
@@ -151,7 +141,8 @@ class CoverageCore:
         self._delta_pad = ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1]  # (5,)
         self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
         self._d_row, self._d_col = ACTION_DELTAS[:, 0].copy(), ACTION_DELTAS[:, 1].copy()
-        self._agent_ids = np.arange(1, k + 1, dtype=np.uint8)
+        # (E,k) agent ids 1..k: a scatter of full-shape values is ~2x one that broadcasts
+        self._agent_ids = np.broadcast_to(np.arange(1, k + 1, dtype=np.uint8), (e, k)).copy()
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
         # scratch cells for the shared-target check: E*H*W plain cells + one per agent (small
         # ints keep it in cache)
@@ -162,35 +153,39 @@ class CoverageCore:
         self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
         # proximity: padded deltas of the cells within d_margin (Manhattan) inside the window
         r = min(config.d_margin, p)
-        self._near_deltas = [
+        near = [
             dr * wp + dc
             for dr in range(-r, r + 1)
             for dc in range(-r, r + 1)
             if 0 < abs(dr) + abs(dc) <= config.d_margin
         ]
+        self._near_deltas = [3 * d + O.OCC for d in near]  # offsets of OCC bytes in the canvas
         # overlap penalty per V (a cell gains at most one visit per step: V <= 1 + max_steps)
         self._overlap_lut = R.overlap_table(config.max_steps + 2, config)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
-        self._state_shift_agents = np.repeat(self._state_shift[:, 0], k)  # (E*k,)
+        # per agent (E*k,): plain index + this = its cell in the visits channel (3)
+        self._state_shift_visits = np.repeat(self._state_shift[:, 0], k) + 3 * h * w
         self._flat_agents = np.arange(e * k)
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
         self._dyn_pad = np.zeros((e, m), dtype=np.int64)
+        self._dyn_plain = np.zeros((e, m), dtype=np.int64)
+        # plain index + this = index of channel 1 (dynamic obstacles) in the state grid
+        self._state_shift_dyn = np.repeat(self._state_shift, m, axis=1) + h * w  # (E,m)
+        self._state_shift_agents = np.repeat(self._state_shift, k, axis=1)  # (E,k)
         # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
-        self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))[None, :]
+        self._obstacle_hash = np.tile(hrng.splitmix64(np.arange(m, dtype=np.uint64)), (e, 1))
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
         self._window_shift = p * wp + p
-        # the 5 mask bytes of each plain cell packed in one uint64: one gather per agent
-        self._move_bits = np.zeros(e * h * w, dtype=np.uint64)
         # normalised (row, col) of each plain cell as one complex64 (two float32s)
         rows_f = np.arange(h, dtype=np.float32)[:, None] / self._scale[0]
         cols_f = np.arange(w, dtype=np.float32)[None, :] / self._scale[1]
         lut = np.empty((h, w, 2), dtype=np.float32)
         lut[..., 0], lut[..., 1] = rows_f, cols_f
-        self._pos_lut = lut.reshape(-1).view(np.complex64)  # (H*W,)
+        self._pos_lut = np.tile(lut.reshape(-1).view(np.complex64), e)  # (E*H*W,) by plain index
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -255,15 +250,11 @@ class CoverageCore:
         self._agent_pad[sel] = self._pad_base[sel] + (ap[..., 0] + p) * wp + ap[..., 1] + p
         self._agent_plain[sel] = self._plain_base[sel] + ap[..., 0] * self.width + ap[..., 1]
         self._dyn_pad[sel] = self._pad_base[sel] + (dp[..., 0] + p) * wp + dp[..., 1] + p
+        self._dyn_plain[sel] = self._plain_base[sel] + dp[..., 0] * self.width + dp[..., 1]
         self._state[sel, 2] = w.static[sel]
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
-        packed = np.zeros((*self._move_ok[sel].shape[:3], 8), dtype=np.uint8)
-        packed[..., :5] = self._move_ok[sel]
-        self._move_bits.reshape(self.num_envs, -1)[sel] = packed.view(np.uint64).reshape(
-            packed.shape[0], -1
-        )
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -276,7 +267,8 @@ class CoverageCore:
         w, cfg = self.world, self.config
         all_running = not w.done.any()
         running = ~w.done  # frozen envs (autoreset off) do nothing
-        active = w.alive & running[:, None]  # (E,k) agents that act this step
+        # (E,k) agents that act this step (a copy: the battery stage updates `alive`)
+        active = w.alive.copy() if all_running else w.alive & running[:, None]
         actions = self._check_actions(actions, self._obs.mask, running, all_running)
 
         self.move_dynamic_obstacles(running, all_running)
@@ -299,7 +291,9 @@ class CoverageCore:
             finished |= ~w.alive.any(-1)
         terminated = running & finished
         truncated = running & ~terminated & (w.t >= cfg.max_steps)
-        agent_terminated = ~w.alive | terminated[:, None]
+        agent_terminated = ~w.alive
+        if terminated.any():
+            agent_terminated |= terminated[:, None]
         coverage = w.covered / w.free_cells  # (E,) float64
 
         reward = terms[..., 0] + terms[..., 1]  # (E,k), summed left to right as np.sum does
@@ -375,30 +369,28 @@ class CoverageCore:
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        e = self.num_envs
         choice = self._walk_choices(w.t)  # (E,m) in 0..4, 4 = stay
         old = self._dyn_pad
         new = old + self._delta_pad[choice]  # (E,m) padded cells
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
-        # a free, unoccupied target; staying (new == old) reads DYNAMIC, so never "ok"
-        ok = (cf[3 * new + O.OCC] == 0) & (cf[3 * new + O.STATIC] == 0)
+        # no static obstacle and no agent there (agents do not move during this stage)
+        ok = (cf[3 * new + O.STATIC] == 0) & (cf[3 * new + O.OCC] != O.AGENT)
         if not all_running:
             ok &= running[:, None]
-        # Deciding all obstacles at once equals the in-order walk unless a later obstacle
-        # targets an earlier one's cell or target; those envs take the sequential path.
-        if m > 1:
-            seq = np.zeros(e, dtype=bool)
-            for j in range(1, m):
-                for i in range(j):
-                    seq |= (new[:, j] == old[:, i]) | (new[:, j] == new[:, i])
-            if seq.any():
-                rows = np.flatnonzero(seq)
-                ok[rows] = self._walk_in_order(rows, new[rows], running[rows])
+        # In index order, obstacle j needs its target off every obstacle as it stands then:
+        # the earlier ones where they went, itself and the later ones where they were (so
+        # staying, new == old, never counts as a move). m^2 comparisons, no canvas writes.
+        now = old.copy()  # (E,m) cells as the walk proceeds
+        for j in range(m):
+            okj, nj = ok[:, j], new[:, j]
+            for i in range(m):
+                okj &= nj != now[:, i]
+            now[:, j] = np.where(okj, nj, now[:, j])
         cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
-        tgt = np.where(ok, new, old)
-        cf[3 * tgt + O.OCC] = O.DYNAMIC
-        self._dyn_pad[...] = tgt
+        cf[3 * now + O.OCC] = O.DYNAMIC  # after the clears: a vacated cell may be re-entered
+        self._dyn_pad[...] = now
         took = np.where(ok, choice, NOOP)
+        self._dyn_plain += self._delta_plain[took]
         w.dyn_pos[..., 0] += self._d_row[took]
         w.dyn_pos[..., 1] += self._d_col[took]
 
@@ -406,26 +398,10 @@ class CoverageCore:
         """`dynamic_choices(self._dyn_keys, t, m)` with the counter hashes looked up (the
         same numbers, two mixing rounds instead of four). t (E,) -> (E,m) int64."""
         step_hash = self._step_hash[np.minimum(t, self.config.max_steps)]
-        h = hrng.splitmix64(self._dyn_keys ^ step_hash)[:, None]  # (E,1)
-        u = hrng.splitmix64(h ^ self._obstacle_hash)  # (E,m)
+        h = hrng.splitmix64(self._dyn_keys ^ step_hash)  # (E,)
+        m = self._obstacle_hash.shape[1]
+        u = hrng.splitmix64(np.repeat(h, m).reshape(-1, m) ^ self._obstacle_hash)  # (E,m)
         return (u % np.uint64(5)).astype(np.int64)
-
-    def _walk_in_order(self, rows: np.ndarray, new: np.ndarray, running: np.ndarray) -> np.ndarray:
-        """The obstacles of envs `rows` (D,) one after the other, targets new (D,m): which
-        move (D,m) bool. Leaves the canvas as it was (the caller writes the moves)."""
-        cf = self._canvas.reshape(-1)
-        old = self._dyn_pad[rows]
-        ok = np.zeros(new.shape, dtype=bool)
-        for j in range(new.shape[1]):
-            okj = (cf[3 * new[:, j] + O.OCC] == 0) & (cf[3 * new[:, j] + O.STATIC] == 0)
-            okj &= running
-            cf[3 * old[:, j] + O.OCC] = np.where(okj, 0, O.DYNAMIC)
-            cf[3 * np.where(okj, new[:, j], old[:, j]) + O.OCC] = O.DYNAMIC
-            ok[:, j] = okj
-        # undo, so the caller's bulk write starts from the pre-move canvas
-        cf[3 * np.where(ok, new, old) + O.OCC] = 0
-        cf[3 * old + O.OCC] = O.DYNAMIC
-        return ok
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
@@ -477,7 +453,7 @@ class CoverageCore:
         same = (tgt[:, :, None] == tgt[:, None, :]) & self._lower  # j < i share a target
         swap_pair = into & np.swapaxes(into, 1, 2)
         if self.n_agents <= 8:  # rows of the (k,k) relations as bit sets: cheap "any j"
-            return self._fail_loop_bits(into, same, swap_pair, attempted, fail)
+            return self._fail_loop_bits(into, same | swap_pair, attempted, fail)
         for _ in range(self.n_agents + 1):
             still = attempted & ~fail
             stays = ~still
@@ -491,25 +467,20 @@ class CoverageCore:
         return fail
 
     def _fail_loop_bits(
-        self,
-        into: np.ndarray,
-        same: np.ndarray,
-        swap_pair: np.ndarray,
-        attempted: np.ndarray,
-        fail: np.ndarray,
+        self, into: np.ndarray, blocks: np.ndarray, attempted: np.ndarray, fail: np.ndarray
     ) -> np.ndarray:
         """`_resolve_conflicts`'s loop with each row of the (D,k,k) relations packed into
-        one byte (bit j = agent j), so "any j with ..." is one AND (k <= 8)."""
+        one byte (bit j = agent j), so "any j with ..." is one AND (k <= 8). blocks = same
+        | swap_pair: both fail i when j still moves."""
 
         def bits(x: np.ndarray) -> np.ndarray:
             return np.packbits(x, axis=-1, bitorder="little")[..., 0]
 
-        into_b, same_b, swap_b = bits(into), bits(same), bits(swap_pair)  # (D,k) uint8
+        into_b, blocks_b = bits(into), bits(blocks)  # (D,k) uint8
         for _ in range(self.n_agents + 1):
             still = attempted & ~fail
-            still_b = bits(still)[:, None]  # (D,1)
-            stays_b = bits(~still)[:, None]
-            hit = (into_b & stays_b) | ((same_b | swap_b) & still_b)
+            still_b = bits(still)[:, None]  # (D,1); ~still_b = the agents that stay
+            hit = (into_b & ~still_b) | (blocks_b & still_b)
             new_fail = still & (hit != 0)
             if not new_fail.any():
                 break
@@ -526,17 +497,17 @@ class CoverageCore:
             vf = w.visits.reshape(-1)
             v = vf[cells]
             v_prev.reshape(-1)[moved_idx] = v
-            vf[cells] = v + 1  # targets of successful moves are distinct
-            v8 = np.minimum(v + 1, 255).astype(np.uint8)
+            v += 1
+            vf[cells] = v  # targets of successful moves are distinct
+            v8 = np.minimum(v, 255).astype(np.uint8)
             cf = self._canvas.reshape(-1)
             cf[3 * self._agent_pad.reshape(-1)[moved_idx] + O.VISITS] = v8
             sf = self._state.reshape(-1)
-            s0 = cells + self._state_shift_agents[moved_idx]
-            sf[s0 + 3 * self._hw] = v8
-            sf[s0 + 4 * self._hw] = 1
-            first_visit = np.zeros(moved.size, dtype=np.uint8)
-            first_visit[moved_idx] = v == 0
-            w.covered += _row_sum(first_visit.reshape(moved.shape))
+            s3 = cells + self._state_shift_visits[moved_idx]  # visits channel of the cell
+            sf[s3] = v8
+            sf[s3 + self._hw] = 1  # covered channel
+            first = moved_idx[v == 1]  # agents that entered an uncovered cell
+            w.covered += np.bincount(first // self.n_agents, minlength=self.num_envs)
         return v_prev
 
     def drain_battery(
@@ -558,15 +529,17 @@ class CoverageCore:
         d_margin (Manhattan), after this step's moves."""
         w = self.world
         m = w.dyn_pos.shape[1]
-        if m == 0 or not self._near_deltas:
+        n = len(self._near_deltas)
+        if m == 0 or n == 0:
             return np.zeros(active.shape, dtype=bool)
-        if len(self._near_deltas) > 2 * m + 4:  # wide margins: compare positions instead
+        if n > 2 * m + 4:  # wide margins: compare positions instead
             near = O.near_dynamic(w.agent_pos, w.dyn_pos, self.window, self.config.d_margin)
             return near & active
-        occ = self._canvas.reshape(-1)[O.OCC :: 3]  # occupancy per padded cell
-        near = occ[self._agent_pad + self._near_deltas[0]] == O.DYNAMIC
+        # one gather per offset: broadcasting over a tiny last axis is slower in NumPy
+        cf, at = self._canvas.reshape(-1), 3 * self._agent_pad
+        near = cf[at + self._near_deltas[0]] == O.DYNAMIC
         for delta in self._near_deltas[1:]:
-            near |= occ[self._agent_pad + delta] == O.DYNAMIC
+            near |= cf[at + delta] == O.DYNAMIC
         return near & active
 
     # ------------------------------------------------------------------ observe
@@ -579,7 +552,7 @@ class CoverageCore:
         # the window centred on padded cell g starts at cell g - p*Wp - p (p = z // 2)
         etr = self._window_view()[self._agent_pad[sel] - self._window_shift]  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
-        pos_c = self._pos_lut[plain - self._plain_base[sel]]  # (E,k) complex64 = (row, col)
+        pos_c = self._pos_lut[plain]  # (E,k) complex64 = (row, col)
         pos = pos_c.view(np.float32).reshape(n_env, k, 2)  # row/(H-1), col/(W-1)
         cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
         if cfg.battery_capacity is None:
@@ -592,7 +565,7 @@ class CoverageCore:
             grid = etr
             vector = np.empty((n_env, k, 4), dtype=np.float32)
             vector.view(np.complex64)[..., 0] = pos_c
-            vector[..., 2] = cov[:, None]
+            vector[..., 2] = np.repeat(cov, k).reshape(n_env, k)  # faster than broadcasting
             vector[..., 3] = batt
         state_vector = np.empty((n_env, 2 + 3 * k), dtype=np.float32)
         state_vector[:, 0] = cov
@@ -600,9 +573,8 @@ class CoverageCore:
         per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
         per_agent[..., :2] = pos
         per_agent[..., 2] = batt
-        bits = self._move_bits[plain]  # (E,k) uint64, bytes 0-4 = the 5 mask entries
-        mask = np.ascontiguousarray(bits.view(np.uint8).reshape(n_env, k, 8)[..., :5])
-        mask = mask.view(bool)  # (E,k,5)
+        # rows of the per-cell table; `take` copies whole 5-byte rows (fancy indexing doesn't)
+        mask = np.take(self._move_ok.reshape(-1, 5), plain, axis=0)  # (E,k,5)
         if cfg.battery_capacity is not None:
             mask &= w.alive[sel][..., None]
             mask[..., NOOP] = True
@@ -631,19 +603,21 @@ class CoverageCore:
     def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
         """(E,5,H,W) uint8 global state (of all envs or of `rows`): a copy of the kept grid,
         whose agent and obstacle channels stay zero, with agents and obstacles written in."""
-        w, hw = self.world, self._hw
         if rows is None:
             out = self._state.copy()
-            agents = self._agent_plain + self._state_shift
-            shift = self._state_shift + self._plain_base
+            agents = self._agent_plain + self._state_shift_agents
+            dyn = self._dyn_plain + self._state_shift_dyn
+            ids = self._agent_ids
         else:
             out = self._state[rows]
-            shift = (np.arange(len(rows), dtype=np.int64) * 5 * hw)[:, None]
-            agents = self._agent_plain[rows] - self._plain_base[rows] + shift
-        dyn_pos = w.dyn_pos if rows is None else w.dyn_pos[rows]
-        dyn = dyn_pos[..., 0] * self.width + dyn_pos[..., 1] + shift + hw
+            # row r of `out` starts at r*5*H*W; plain indices of env e start at e*H*W
+            n = len(rows)
+            shift = self._state_shift[:n] + self._plain_base[:n] - self._plain_base[rows]
+            agents = self._agent_plain[rows] + shift
+            dyn = self._dyn_plain[rows] + shift + self._hw
+            ids = self._agent_ids[: len(rows)]
         flat = out.reshape(-1)
-        flat[agents] = self._agent_ids
+        flat[agents] = ids
         flat[dyn] = 1
         return out
 
