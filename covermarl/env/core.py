@@ -167,6 +167,7 @@ class CoverageCore:
         self._state_shift_visits = np.repeat(self._state_shift[:, 0], k) + 3 * h * w
         self._flat_agents = np.arange(e * k)
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
+        self._ones = np.ones((e, k), dtype=np.float32)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
         self._dyn_pad = np.zeros((e, m), dtype=np.int64)
         self._dyn_plain = np.zeros((e, m), dtype=np.int64)
@@ -185,7 +186,8 @@ class CoverageCore:
         cols_f = np.arange(w, dtype=np.float32)[None, :] / self._scale[1]
         lut = np.empty((h, w, 2), dtype=np.float32)
         lut[..., 0], lut[..., 1] = rows_f, cols_f
-        self._pos_lut = np.tile(lut.reshape(-1).view(np.complex64), e)  # (E*H*W,) by plain index
+        self._pos_lut = lut.reshape(-1).view(np.complex64)  # (H*W,)
+        self._plain_base_k = np.repeat(self._plain_base, k, axis=1)  # (E,k): no broadcasting
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -229,14 +231,21 @@ class CoverageCore:
         w.t[idx] = 0
         w.free_cells[idx] = (~static).reshape(len(idx), -1).sum(1)
         w.covered[idx] = self.n_agents
-        c = np.zeros((len(idx), *self._canvas.shape[1:]), dtype=np.uint8)
+        # built in place when every env resets: fresh megabytes cost page faults
+        full = len(idx) == self.num_envs
+        c = self._canvas if full else np.empty((len(idx), *self._canvas.shape[1:]), np.uint8)
+        c[..., O.OCC] = 0
+        c[..., O.VISITS] = 0
         c[..., O.STATIC] = 1
         c[:, p : p + self.height, p : p + self.width, O.STATIC] = static
         c[d, agents[..., 0] + p, agents[..., 1] + p, O.OCC] = O.AGENT
         c[d, dyn[..., 0] + p, dyn[..., 1] + p, O.OCC] = O.DYNAMIC
         c[d, agents[..., 0] + p, agents[..., 1] + p, O.VISITS] = 1
-        self._canvas[idx] = c
-        self._move_ok[idx] = O.move_table(c, p)
+        if full:
+            O.move_table(c, p, out=self._move_ok)
+        else:
+            self._canvas[idx] = c
+            self._move_ok[idx] = O.move_table(c, p)
         self._first[idx] = True
         self._sync_derived(idx)
 
@@ -303,8 +312,14 @@ class CoverageCore:
         obs = self.observe()
         done = terminated | truncated
         done_idx = np.flatnonzero(done)
-        final_obs = obs.select(done_idx) if done_idx.size else self._empty_obs(obs)
-        if done_idx.size:
+        if done_idx.size == 0:
+            final_obs = self._empty_obs(obs)
+        elif done_idx.size == e and self.autoreset:  # all at once (equal episode lengths)
+            final_obs = obs
+            self._new_episodes(done_idx)
+            obs = self.observe()
+        else:
+            final_obs = obs.select(done_idx)
             if self.autoreset:
                 self._new_episodes(done_idx)
                 obs.assign(done_idx, self.observe(done_idx))
@@ -341,7 +356,7 @@ class CoverageCore:
         a = np.asarray(actions)
         if a.shape != (e, k):
             raise ValueError(f"actions must have shape (E, k) = {(e, k)}, got {a.shape}")
-        if not np.issubdtype(a.dtype, np.integer):
+        if a.dtype.kind not in "iu":  # np.issubdtype costs ~8 us a call
             raise TypeError(f"actions must be integers, got dtype {a.dtype}")
         a = a.astype(np.int64, copy=False)
         if (a.view(np.uint64) > NOOP).any():  # negative actions wrap to huge values
@@ -552,11 +567,12 @@ class CoverageCore:
         # the window centred on padded cell g starts at cell g - p*Wp - p (p = z // 2)
         etr = self._window_view()[self._agent_pad[sel] - self._window_shift]  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
-        pos_c = self._pos_lut[plain]  # (E,k) complex64 = (row, col)
+        base = self._plain_base_k if rows is None else self._plain_base_k[rows]
+        pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)
         pos = pos_c.view(np.float32).reshape(n_env, k, 2)  # row/(H-1), col/(W-1)
         cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
         if cfg.battery_capacity is None:
-            batt = np.ones((n_env, k), dtype=np.float32)
+            batt = self._ones[:n_env]  # only read below
         else:
             batt = (w.battery[sel] / cfg.battery_capacity).astype(np.float32)
         if cfg.observation == "pil":
@@ -571,7 +587,7 @@ class CoverageCore:
         state_vector[:, 0] = cov
         state_vector[:, 1] = w.t[sel] / cfg.max_steps  # cast to float32 on assignment
         per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
-        per_agent[..., :2] = pos
+        per_agent[..., :2].view(np.complex64)[..., 0] = pos_c  # (row, col) as one 8-byte item
         per_agent[..., 2] = batt
         # rows of the per-cell table; `take` copies whole 5-byte rows (fancy indexing doesn't)
         mask = np.take(self._move_ok.reshape(-1, 5), plain, axis=0)  # (E,k,5)

@@ -33,13 +33,14 @@ def pil_codes(etr: np.ndarray) -> np.ndarray:
     return code[:, :, None].astype(np.uint8)
 
 
-def move_table(canvas: np.ndarray, pad: int) -> np.ndarray:
-    """(D,Hp,Wp,3) canvas -> (D,H,W,5) bool: which actions keep a cell off static obstacles
-    and inside the grid (computed once per episode; NoOp always True)."""
+def move_table(canvas: np.ndarray, pad: int, out: np.ndarray | None = None) -> np.ndarray:
+    """(D,Hp,Wp,3) canvas -> (D,H,W,5) bool (written into `out` when given): which actions
+    keep a cell off static obstacles and inside the grid (once per episode; NoOp always
+    True)."""
     _, hp, wp, _ = canvas.shape
     h, w = hp - 2 * pad, wp - 2 * pad
     free = canvas[..., STATIC] == 0
-    table = np.empty((canvas.shape[0], h, w, 5), dtype=bool)
+    table = np.empty((canvas.shape[0], h, w, 5), dtype=bool) if out is None else out
     for a, (dr, dc) in enumerate(ACTION_DELTAS):
         table[..., a] = free[:, pad + dr : pad + dr + h, pad + dc : pad + dc + w]
     table[..., NOOP] = True
