@@ -126,6 +126,11 @@ class CoverageCore:
         self._seeded = False
         self._first = np.ones(e, dtype=bool)
         self._move_ok = np.zeros((e, h, w, 5), dtype=bool)  # static part of the masks
+        # the same as one byte per cell (bit a = action a) and a table byte -> mask row: a
+        # 5x smaller array to gather from each step (it stays in cache)
+        self._move_code = np.zeros(e * h * w, dtype=np.uint8)
+        self._mask_lut = np.unpackbits(np.arange(32, dtype=np.uint8)[:, None], axis=1,
+                                       count=5, bitorder="little").astype(bool)  # fmt: skip
         self._obs: Observation | None = None
         self._no_obs: Observation | None = None
 
@@ -140,7 +145,6 @@ class CoverageCore:
         self._state_shift = (np.arange(e, dtype=np.int64) * 4 * h * w)[:, None]  # (E,1)
         self._delta_pad = ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1]  # (5,)
         self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
-        self._d_row, self._d_col = ACTION_DELTAS[:, 0].copy(), ACTION_DELTAS[:, 1].copy()
         # (E,k) agent ids 1..k: a scatter of full-shape values is ~2x one that broadcasts
         self._agent_ids = np.broadcast_to(np.arange(1, k + 1, dtype=np.uint8), (e, k)).copy()
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
@@ -187,7 +191,10 @@ class CoverageCore:
         lut = np.empty((h, w, 2), dtype=np.float32)
         lut[..., 0], lut[..., 1] = rows_f, cols_f
         self._pos_lut = lut.reshape(-1).view(np.complex64)  # (H*W,)
+        # (row, col) of each plain cell of one map
+        self._cell_rc = np.stack(np.divmod(np.arange(h * w), w), axis=-1).astype(np.int64)
         self._plain_base_k = np.repeat(self._plain_base, k, axis=1)  # (E,k): no broadcasting
+        self._plain_base_m = np.repeat(self._plain_base, m, axis=1)  # (E,m)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -264,6 +271,8 @@ class CoverageCore:
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
+        code = np.packbits(self._move_ok[sel], axis=-1, bitorder="little")  # (D,H,W,1)
+        self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -404,10 +413,8 @@ class CoverageCore:
         cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
         cf[3 * now + O.OCC] = O.DYNAMIC  # after the clears: a vacated cell may be re-entered
         self._dyn_pad[...] = now
-        took = np.where(ok, choice, NOOP)
-        self._dyn_plain += self._delta_plain[took]
-        w.dyn_pos[..., 0] += self._d_row[took]
-        w.dyn_pos[..., 1] += self._d_col[took]
+        self._dyn_plain += self._delta_plain[np.where(ok, choice, NOOP)]
+        w.dyn_pos[...] = np.take(self._cell_rc, self._dyn_plain - self._plain_base_m, axis=0)
 
     def _walk_choices(self, t: np.ndarray) -> np.ndarray:
         """`dynamic_choices(self._dyn_keys, t, m)` with the counter hashes looked up (the
@@ -434,7 +441,8 @@ class CoverageCore:
         # agents sharing a target, nothing but dynamic obstacles can make a move fail.
         # Shared targets: every attempted agent writes its index into its target's plain
         # cell (the others into a private slot); reading back another index means sharing.
-        slots = np.where(attempted, self._agent_plain + self._delta_plain[actions], self._own_slot)
+        plain_tgt = self._agent_plain + self._delta_plain[actions]
+        slots = np.where(attempted, plain_tgt, self._own_slot)
         self._scratch[slots] = self._slot_ids
         shared = self._scratch[slots] != self._slot_ids
         clash = np.flatnonzero(attempted & ((occ == O.AGENT) | shared))  # flat (E*k) agents
@@ -446,16 +454,14 @@ class CoverageCore:
         moved = attempted & ~fail
         collided = attempted & fail
         moved_idx = np.flatnonzero(moved)
-        if moved_idx.size:
-            old, new = pos.reshape(-1)[moved_idx], tgt.reshape(-1)[moved_idx]
-            cf[3 * old + O.OCC] = 0
-            cf[3 * new + O.OCC] = O.AGENT
-            pos.reshape(-1)[moved_idx] = new
-            act = actions.reshape(-1)[moved_idx]
-            self._agent_plain.reshape(-1)[moved_idx] += self._delta_plain[act]
-            flat_pos = w.agent_pos.reshape(-1)  # (E*k*2) rows and columns interleaved
-            flat_pos[2 * moved_idx] += self._d_row[act]
-            flat_pos[2 * moved_idx + 1] += self._d_col[act]
+        # whole-array writes (an agent that stays is cleared and written back): fewer calls
+        # than gathering the movers first
+        new = np.where(moved, tgt, pos)
+        cf[3 * pos + O.OCC] = 0
+        cf[3 * new + O.OCC] = O.AGENT
+        pos[...] = new
+        np.copyto(self._agent_plain, plain_tgt, where=moved)
+        w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
         return moved, collided, moved_idx
 
     def _resolve_conflicts(
@@ -589,8 +595,8 @@ class CoverageCore:
         per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
         per_agent[..., :2].view(np.complex64)[..., 0] = pos_c  # (row, col) as one 8-byte item
         per_agent[..., 2] = batt
-        # rows of the per-cell table; `take` copies whole 5-byte rows (fancy indexing doesn't)
-        mask = np.take(self._move_ok.reshape(-1, 5), plain, axis=0)  # (E,k,5)
+        # `take` copies whole 5-byte rows of the table (fancy indexing goes byte by byte)
+        mask = np.take(self._mask_lut, self._move_code[plain], axis=0)  # (E,k,5)
         if cfg.battery_capacity is not None:
             mask &= w.alive[sel][..., None]
             mask[..., NOOP] = True
