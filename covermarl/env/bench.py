@@ -6,8 +6,11 @@ agent in the PettingZoo loop), so only `CoverageCore.step` / `ParallelEnv.step` 
 Auto-resets (map generation included) happen inside `step` and are timed.
 
 Rates are given per wall-clock second and per CPU second of this process (`time.process_time`;
-NumPy runs these loops on one thread): on a shared, busy machine the wall figure drops with
-the load while the CPU figure stays close to what an idle core gives.
+NumPy runs these loops on one thread). The batched loop is timed `--repeats` times (each from
+the same reset, so every repeat plays the same episodes) and the median repeat is reported,
+with the slowest and fastest beside it: on a shared virtual machine the same loop varies by
++-20% from one second to the next (other tenants share the caches), and a single run shows
+that noise, not the code.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", type=int, default=None, help="override the window z")
     parser.add_argument("--num-envs", type=int, default=1024, help="E of the batched core")
     parser.add_argument("--steps", type=int, default=200, help="timed batched steps")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="times the batched loop is run; the median is reported")  # fmt: skip
     parser.add_argument("--pz-steps", type=int, default=2000, help="timed PettingZoo steps")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -46,23 +51,31 @@ def random_allowed(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return u.argmax(-1)
 
 
-def bench_core(cfg: EnvConfig, num_envs: int, steps: int, seed: int) -> dict[str, float]:
-    """Time `steps` batched steps (after a short warm-up) -> agent-steps/s and seconds."""
+def bench_core(
+    cfg: EnvConfig, num_envs: int, steps: int, seed: int, repeats: int = 1
+) -> dict[str, Any]:
+    """Time `steps` batched steps (after a short warm-up), `repeats` times from the same
+    reset -> the median repeat's agent-steps/s and seconds, plus every repeat's rate."""
     core = CoverageCore(cfg, num_envs)
-    obs = core.reset(seed)
-    rng = np.random.default_rng(seed)
-    for _ in range(10):  # warm-up: caches, first allocations
-        obs = core.step(random_allowed(obs.mask, rng)).obs
-    elapsed = cpu = 0.0
-    for _ in range(steps):
-        actions = random_allowed(obs.mask, rng)
-        t0, c0 = time.perf_counter(), time.process_time()
-        result = core.step(actions)
-        elapsed += time.perf_counter() - t0
-        cpu += time.process_time() - c0
-        obs = result.obs
-    agent_steps = steps * num_envs * cfg.n_agents
-    return _rates(agent_steps, elapsed, cpu)
+    runs = []
+    for _ in range(repeats):
+        obs = core.reset(seed)
+        rng = np.random.default_rng(seed)
+        for _ in range(10):  # warm-up: caches, first allocations
+            obs = core.step(random_allowed(obs.mask, rng)).obs
+        elapsed = cpu = 0.0
+        for _ in range(steps):
+            actions = random_allowed(obs.mask, rng)
+            t0, c0 = time.perf_counter(), time.process_time()
+            result = core.step(actions)
+            elapsed += time.perf_counter() - t0
+            cpu += time.process_time() - c0
+            obs = result.obs
+        runs.append(_rates(steps * num_envs * cfg.n_agents, elapsed, cpu))
+    runs.sort(key=lambda r: r["rate"])
+    out: dict[str, Any] = dict(runs[len(runs) // 2])  # the median (upper median if even)
+    out["rates"] = [r["rate"] for r in runs]
+    return out
 
 
 def _rates(agent_steps: int, elapsed: float, cpu: float) -> dict[str, float]:
@@ -103,9 +116,9 @@ def run(args: argparse.Namespace) -> int:
     if args.window is not None:
         changes["window"] = args.window
     cfg = cfg.replace(**changes) if changes else cfg
-    if args.num_envs < 1 or args.steps < 1 or args.pz_steps < 1:
-        raise ValueError("--num-envs, --steps and --pz-steps must be >= 1")
-    core = bench_core(cfg, args.num_envs, args.steps, args.seed)
+    if min(args.num_envs, args.steps, args.pz_steps, args.repeats) < 1:
+        raise ValueError("--num-envs, --steps, --pz-steps and --repeats must be >= 1")
+    core = bench_core(cfg, args.num_envs, args.steps, args.seed, args.repeats)
     pz = bench_pettingzoo(cfg, args.pz_steps, args.seed)
     out = {
         "agent_steps_per_s": core["rate"],
@@ -114,6 +127,9 @@ def run(args: argparse.Namespace) -> int:
         "cpu_agent_steps_per_s": core["cpu_rate"],
         "cpu_pettingzoo_agent_steps_per_s": pz["cpu_rate"],
         "cpu_speedup": core["cpu_rate"] / pz["cpu_rate"],
+        "agent_steps_per_s_min": core["rates"][0],
+        "agent_steps_per_s_max": core["rates"][-1],
+        "repeats": args.repeats,
         "preset": args.preset,
         "observation": cfg.observation,
         "window": cfg.window,
@@ -124,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
         "pettingzoo_steps": args.pz_steps,
         "core_seconds": core["seconds"],
         "pettingzoo_seconds": pz["seconds"],
-        "timing": "step() only; random allowed actions drawn outside the timed region",
+        "timing": "step() only; random allowed actions drawn outside the timed region; "
+        "batched rate = median of the repeats",
         "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "cpus": os.cpu_count(),
         "machine": platform.processor() or platform.machine(),
@@ -135,7 +152,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(
             f"{args.preset} {cfg.observation} z={cfg.window} E={args.num_envs} k={cfg.n_agents}\n"
-            f"  batched core : {core['rate'] / 1e6:8.3f} M agent-steps/s wall, "
+            f"  batched core : {core['rate'] / 1e6:8.3f} M agent-steps/s wall (median of "
+            f"{args.repeats}; {core['rates'][0] / 1e6:.3f}-{core['rates'][-1] / 1e6:.3f}), "
             f"{core['cpu_rate'] / 1e6:.3f} M per CPU-s ({args.steps} steps)\n"
             f"  PettingZoo   : {pz['rate'] / 1e3:8.1f} k agent-steps/s wall, "
             f"{pz['cpu_rate'] / 1e3:.1f} k per CPU-s ({args.pz_steps} steps)\n"

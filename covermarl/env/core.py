@@ -125,9 +125,8 @@ class CoverageCore:
         self._dyn_keys = np.zeros(e, dtype=np.uint64)  # per episode, for obstacle walks
         self._seeded = False
         self._first = np.ones(e, dtype=bool)
-        self._move_ok = np.zeros((e, h, w, 5), dtype=bool)  # static part of the masks
-        # the same as one byte per cell (bit a = action a) and a table byte -> mask row: a
-        # 5x smaller array to gather from each step (it stays in cache)
+        # static part of the masks, one byte per plain cell (bit a = action a allowed), and
+        # a table byte -> mask row: 5x less memory to gather from than bool rows
         self._move_code = np.zeros(e * h * w, dtype=np.uint8)
         self._mask_lut = np.unpackbits(np.arange(32, dtype=np.uint8)[:, None], axis=1,
                                        count=5, bitorder="little").astype(bool)  # fmt: skip
@@ -248,11 +247,8 @@ class CoverageCore:
         c[d, agents[..., 0] + p, agents[..., 1] + p, O.OCC] = O.AGENT
         c[d, dyn[..., 0] + p, dyn[..., 1] + p, O.OCC] = O.DYNAMIC
         c[d, agents[..., 0] + p, agents[..., 1] + p, O.VISITS] = 1
-        if full:
-            O.move_table(c, p, out=self._move_ok)
-        else:
+        if not full:
             self._canvas[idx] = c
-            self._move_ok[idx] = O.move_table(c, p)
         self._first[idx] = True
         self._sync_derived(idx)
 
@@ -271,7 +267,7 @@ class CoverageCore:
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
-        code = np.packbits(self._move_ok[sel], axis=-1, bitorder="little")  # (D,H,W,1)
+        code = O.move_codes(self._canvas[sel], p)  # (D,H,W)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
@@ -644,7 +640,8 @@ class CoverageCore:
         return out
 
     # ------------------------------------------------------------------ checkpoints
-    _SNAPSHOT = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first", "_move_ok")
+    # (checkpoints written before the move codes also hold "_move_ok"; it is derived, so ignored)
+    _SNAPSHOT = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first")
 
     def state_dict(self) -> dict[str, Any]:
         """A deep copy of everything that determines the future of this core (world, seeds,

@@ -33,18 +33,29 @@ def pil_codes(etr: np.ndarray) -> np.ndarray:
     return code[:, :, None].astype(np.uint8)
 
 
-def move_table(canvas: np.ndarray, pad: int, out: np.ndarray | None = None) -> np.ndarray:
-    """(D,Hp,Wp,3) canvas -> (D,H,W,5) bool (written into `out` when given): which actions
-    keep a cell off static obstacles and inside the grid (once per episode; NoOp always
-    True)."""
+def move_table(canvas: np.ndarray, pad: int) -> np.ndarray:
+    """(D,Hp,Wp,3) canvas -> (D,H,W,5) bool: which actions keep a cell off static obstacles
+    and inside the grid (NoOp always True)."""
     _, hp, wp, _ = canvas.shape
     h, w = hp - 2 * pad, wp - 2 * pad
     free = canvas[..., STATIC] == 0
-    table = np.empty((canvas.shape[0], h, w, 5), dtype=bool) if out is None else out
+    table = np.empty((canvas.shape[0], h, w, 5), dtype=bool)
     for a, (dr, dc) in enumerate(ACTION_DELTAS):
         table[..., a] = free[:, pad + dr : pad + dr + h, pad + dc : pad + dc + w]
     table[..., NOOP] = True
     return table
+
+
+def move_codes(canvas: np.ndarray, pad: int) -> np.ndarray:
+    """`move_table` as one byte per cell, bit a = action a allowed: (D,Hp,Wp,3) -> (D,H,W)
+    uint8 (computed once per episode)."""
+    _, hp, wp, _ = canvas.shape
+    h, w = hp - 2 * pad, wp - 2 * pad
+    free = (canvas[..., STATIC] == 0).view(np.uint8)
+    code = np.full((canvas.shape[0], h, w), 1 << NOOP, dtype=np.uint8)
+    for a, (dr, dc) in enumerate(ACTION_DELTAS[:NOOP]):
+        code |= free[:, pad + dr : pad + dr + h, pad + dc : pad + dc + w] << a
+    return code
 
 
 def action_masks(move_ok: np.ndarray, pos: np.ndarray, alive: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ def test_bench_env_json(capsys: pytest.CaptureFixture[str]) -> None:
     bench.add_arguments(parser)
     args = parser.parse_args(
         ["--preset", "paper-10x10", "--observation", "pil", "--window", "5", "--num-envs", "4",
-         "--steps", "3", "--pz-steps", "5", "--json"]
+         "--steps", "3", "--pz-steps", "5", "--repeats", "3", "--json"]
     )  # fmt: skip
     assert bench.run(args) == 0
     out = json.loads(capsys.readouterr().out)
@@ -26,6 +26,16 @@ def test_bench_env_json(capsys: pytest.CaptureFixture[str]) -> None:
         out["agent_steps_per_s"] / out["pettingzoo_agent_steps_per_s"]
     )
     assert (out["window"], out["observation"], out["num_envs"]) == (5, "pil", 4)
+    # the reported rate is the median of the three repeats
+    assert out["agent_steps_per_s_min"] <= out["agent_steps_per_s"] <= out["agent_steps_per_s_max"]
+    assert out["repeats"] == 3
+
+
+def test_bench_env_rejects_zero_repeats() -> None:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    with pytest.raises(ValueError, match="--repeats must be >= 1"):
+        bench.run(parser.parse_args(["--repeats", "0"]))
 
 
 def test_random_allowed_actions_respect_the_mask() -> None:

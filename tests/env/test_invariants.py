@@ -76,7 +76,8 @@ def check_state(core: CoverageCore, obs: Observation) -> None:
     # the straightforward reference functions of `observations` agree with the fast paths
     pad = core.pad
     assert np.array_equal(obs.state_grid, O.global_state_grid(core._canvas, w.agent_pos, pad))
-    assert np.array_equal(obs.mask, O.action_masks(core._move_ok, w.agent_pos, w.alive))
+    move_ok = O.move_table(core._canvas, pad)
+    assert np.array_equal(obs.mask, O.action_masks(move_ok, w.agent_pos, w.alive))
     etr = O.crop_windows(core._canvas, w.agent_pos, core.window, pad)
     assert np.array_equal(obs.grid, etr if cfg.observation == "etr" else O.pil_codes(etr))
     pos = O.normalised_positions(w.agent_pos, core.height, core.width)
