@@ -250,7 +250,7 @@ class CoverageCore:
         if not full:
             self._canvas[idx] = c
         self._first[idx] = True
-        self._sync_derived(idx)
+        self._sync_derived(None if full else idx)
 
     def _sync_derived(self, idx: np.ndarray | None = None) -> None:
         """Recompute the flat indices and the kept state-grid channels from `world` (for the
@@ -267,7 +267,7 @@ class CoverageCore:
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
         self._state[sel, 4] = w.visits[sel] > 0
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
-        code = O.move_codes(self._canvas[sel], p)  # (D,H,W)
+        code = O.move_codes(w.static[sel])  # (D,H,W)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
@@ -456,7 +456,7 @@ class CoverageCore:
         cf[3 * pos + O.OCC] = 0
         cf[3 * new + O.OCC] = O.AGENT
         pos[...] = new
-        np.copyto(self._agent_plain, plain_tgt, where=moved)
+        self._agent_plain[...] = np.where(moved, plain_tgt, self._agent_plain)
         w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
         return moved, collided, moved_idx
 

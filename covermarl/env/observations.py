@@ -46,15 +46,15 @@ def move_table(canvas: np.ndarray, pad: int) -> np.ndarray:
     return table
 
 
-def move_codes(canvas: np.ndarray, pad: int) -> np.ndarray:
-    """`move_table` as one byte per cell, bit a = action a allowed: (D,Hp,Wp,3) -> (D,H,W)
-    uint8 (computed once per episode)."""
-    _, hp, wp, _ = canvas.shape
-    h, w = hp - 2 * pad, wp - 2 * pad
-    free = (canvas[..., STATIC] == 0).view(np.uint8)
-    code = np.full((canvas.shape[0], h, w), 1 << NOOP, dtype=np.uint8)
+def move_codes(static: np.ndarray) -> np.ndarray:
+    """`move_table` as one byte per cell, bit a = action a allowed, from the obstacle grid:
+    static (D,H,W) bool -> (D,H,W) uint8 (computed once per episode)."""
+    d, h, w = static.shape
+    free = np.zeros((d, h + 2, w + 2), dtype=np.uint8)  # a ring of blocked cells around
+    free[:, 1:-1, 1:-1] = ~static
+    code = np.full((d, h, w), 1 << NOOP, dtype=np.uint8)
     for a, (dr, dc) in enumerate(ACTION_DELTAS[:NOOP]):
-        code |= free[:, pad + dr : pad + dr + h, pad + dc : pad + dc + w] << a
+        code |= free[:, 1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w] << a
     return code
 
 
