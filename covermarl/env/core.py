@@ -179,7 +179,11 @@ class CoverageCore:
         self._state_shift_agents = np.repeat(self._state_shift, k, axis=1)  # (E,k)
         # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
-        self._obstacle_hash = np.tile(hrng.splitmix64(np.arange(m, dtype=np.uint64)), (e, 1))
+        self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))
+        # each episode's walk choices for every step, drawn when it starts (one hashing call
+        # over D x (T+1) x m beats two per step): entry (e, t*m + j), int8
+        self._walk = np.zeros((e, (config.max_steps + 1) * m), dtype=np.int8)
+        self._walk_at = (np.arange(e)[:, None] * self._walk.shape[1] + np.arange(m)).astype(np.intp)
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
@@ -268,6 +272,8 @@ class CoverageCore:
         self._state[sel, 4] = w.visits[sel] > 0
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
         code = O.move_codes(w.static[sel])  # (D,H,W)
+        if self._walk.size:
+            self._walk[sel] = self._walk_table(self._dyn_keys[sel])
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
@@ -299,12 +305,17 @@ class CoverageCore:
         terms[..., 1] = self._overlap_lut[v_prev]  # v_prev is 0 where nobody moved
         R.energy_reward(attempted, active, cfg, out=terms[..., 2])
         R.collision_reward(collided, near, cfg, out=terms[..., 3])
-        w.t += running
         finished = w.covered == w.free_cells
         if cfg.battery_capacity is not None:  # without a battery nobody ever drops out
             finished |= ~w.alive.any(-1)
-        terminated = running & finished
-        truncated = running & ~terminated & (w.t >= cfg.max_steps)
+        if all_running:
+            w.t += 1
+            terminated = finished
+            truncated = ~terminated & (w.t >= cfg.max_steps)
+        else:
+            w.t += running
+            terminated = running & finished
+            truncated = running & ~terminated & (w.t >= cfg.max_steps)
         agent_terminated = ~w.alive
         if terminated.any():
             agent_terminated |= terminated[:, None]
@@ -389,7 +400,9 @@ class CoverageCore:
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        choice = self._walk_choices(w.t)  # (E,m) in 0..4, 4 = stay
+        t = np.minimum(w.t, self.config.max_steps)  # the table ends at max_steps
+        at = self._walk_at + np.repeat(t * m, m).reshape(-1, m)
+        choice = self._walk.reshape(-1)[at]  # (E,m) in 0..4, 4 = stay
         old = self._dyn_pad
         new = old + self._delta_pad[choice]  # (E,m) padded cells
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
@@ -412,14 +425,16 @@ class CoverageCore:
         self._dyn_plain += self._delta_plain[np.where(ok, choice, NOOP)]
         w.dyn_pos[...] = np.take(self._cell_rc, self._dyn_plain - self._plain_base_m, axis=0)
 
-    def _walk_choices(self, t: np.ndarray) -> np.ndarray:
-        """`dynamic_choices(self._dyn_keys, t, m)` with the counter hashes looked up (the
-        same numbers, two mixing rounds instead of four). t (E,) -> (E,m) int64."""
-        step_hash = self._step_hash[np.minimum(t, self.config.max_steps)]
-        h = hrng.splitmix64(self._dyn_keys ^ step_hash)  # (E,)
-        m = self._obstacle_hash.shape[1]
-        u = hrng.splitmix64(np.repeat(h, m).reshape(-1, m) ^ self._obstacle_hash)  # (E,m)
-        return (u % np.uint64(5)).astype(np.int64)
+    def _walk_table(self, keys: np.ndarray) -> np.ndarray:
+        """`dynamic_choices(keys, t, m)` for t = 0..max_steps, with the counter hashes looked
+        up (the same numbers, two mixing rounds instead of four): keys (D,) -> (D, (T+1)*m)
+        int8, entry t*m + j."""
+        m = len(self._obstacle_hash)
+        h = hrng.splitmix64(keys[:, None] ^ self._step_hash[None, :])  # (D,T+1)
+        u = hrng.splitmix64(np.repeat(h.reshape(-1), m) ^ np.tile(self._obstacle_hash, h.size))
+        five = np.uint64(5)
+        choice = u - u // five * five  # u % 5: NumPy divides by a scalar fast, not mods
+        return choice.astype(np.int8).reshape(len(keys), -1)
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
