@@ -4,14 +4,22 @@ Step is a fixed pipeline of named functions over arrays with a batch dimension E
 move_dynamic_obstacles -> resolve_agent_moves -> update_visits -> rewards -> observe.
 
 Speed notes (each a pure re-expression of the rules; tests/env/test_reference.py checks them
-against a literal one-env reading, tests/env/test_invariants.py against recomputations):
+against a literal one-env reading, tests/env/test_invariants.py against recomputations).
+At E=1024 a NumPy call costs ~1 us of overhead plus ~0.3-1 ns per element, but 5-25 us when
+it broadcasts over a tiny last axis ((E,k,1) + (4,)) or mixes shapes, so the step keeps
+every operand full-shape and contiguous (constants are pre-tiled to (E,k)):
 - cells are flat indices into the padded canvas and the plain grid, so a move is one added
   delta and every lookup one gather;
-- obstacles walk all at once unless one targets an earlier obstacle's cell or target (then
-  that env walks in order); the iterated move-failure rule runs only on envs where a target
-  holds an agent or two agents share a target (the others can only fail on obstacles);
+- the obstacle walk is m^2 position compares (obstacle j's target must be off every obstacle
+  as it stands when j moves); its random choices are drawn once per episode into a table;
+- the iterated move-failure rule runs only on envs where a target holds an agent or two
+  agents share a target (the others can only fail on obstacles), with relation rows packed
+  into bytes;
 - the visit, static and covered channels of the global state are updated in place, the
-  window crop is one gather from a strided view of the canvas, the overlap penalty a table.
+  window crop is one gather from a strided view of the canvas, masks one byte per cell
+  through a 32-row table, the overlap penalty a table;
+- a reset of every env at once (equal-length episodes) rebuilds the arrays in place: fresh
+  megabytes cost page faults.
 """
 
 from __future__ import annotations
