@@ -436,13 +436,22 @@ class CoverageCore:
     def _walk_table(self, keys: np.ndarray) -> np.ndarray:
         """`dynamic_choices(keys, t, m)` for t = 0..max_steps, with the counter hashes looked
         up (the same numbers, two mixing rounds instead of four): keys (D,) -> (D, (T+1)*m)
-        int8, entry t*m + j."""
-        m = len(self._obstacle_hash)
-        h = hrng.splitmix64(keys[:, None] ^ self._step_hash[None, :])  # (D,T+1)
-        u = hrng.splitmix64(np.repeat(h.reshape(-1), m) ^ np.tile(self._obstacle_hash, h.size))
+        int8, entry t*m + j. Hashed in blocks of envs whose temporaries stay small: fresh
+        megabytes would cost more in page faults than the hashing."""
+        m, steps = len(self._obstacle_hash), len(self._step_hash)
+        out = np.empty((len(keys), steps * m), dtype=np.int8)
+        per = max(1, 8192 // (steps * m))  # envs per block
+        pattern = np.tile(self._obstacle_hash, per * steps)
         five = np.uint64(5)
-        choice = u - u // five * five  # u % 5: NumPy divides by a scalar fast, not mods
-        return choice.astype(np.int8).reshape(len(keys), -1)
+        for b0 in range(0, len(keys), per):
+            kb = keys[b0 : b0 + per]
+            h = hrng.splitmix64(kb[:, None] ^ self._step_hash[None, :])  # (B,T+1)
+            u = np.repeat(h.reshape(-1), m)  # (B*(T+1)*m,)
+            u ^= pattern[: u.size]
+            u = hrng.splitmix64(u)
+            u -= u // five * five  # u % 5: NumPy divides by a scalar fast, not mods
+            out[b0 : b0 + per] = u.reshape(len(kb), -1)
+        return out
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
