@@ -564,9 +564,11 @@ class CoverageCore:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Battery: drains (E,k) float32 and which agents ran empty this step (E,k) bool."""
         w, cfg = self.world, self.config
+        if cfg.battery_capacity is None:  # the same float32 numbers, without a float64 pass
+            f32 = np.float32
+            drained = np.where(attempted, f32(cfg.lambda1 * 1.0), f32(cfg.idle_drain)) * active
+            return drained, np.zeros_like(active)
         drain = np.where(attempted, cfg.lambda1 * 1.0, cfg.idle_drain) * active
-        if cfg.battery_capacity is None:
-            return drain.astype(np.float32), np.zeros_like(active)
         w.battery -= drain
         depleted = active & (w.battery <= _BATTERY_EPS)
         w.battery[depleted] = 0.0
