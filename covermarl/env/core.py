@@ -38,6 +38,9 @@ from covermarl.env.maps import generate_static, sample_starts
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
 
 _BATTERY_EPS = 1e-9
+# up to this many agents the shared-target check compares agent pairs (a scratch-array
+# scatter is cheaper beyond; see `CoverageCore._clash_rows`)
+_PAIRWISE_MAX_AGENTS = 6
 
 
 def _copy(value: Any) -> Any:
@@ -467,17 +470,10 @@ class CoverageCore:
         fail = attempted & (occ == O.DYNAMIC)
         # Cheap pre-check: without a target on an agent's cell and without two attempted
         # agents sharing a target, nothing but dynamic obstacles can make a move fail.
-        # Shared targets: every attempted agent writes its index into its target's plain
-        # cell (the others into a private slot); reading back another index means sharing.
         plain_tgt = self._agent_plain + self._delta_plain[actions]
-        slots = np.where(attempted, plain_tgt, self._own_slot)
-        self._scratch[slots] = self._slot_ids
-        shared = self._scratch[slots] != self._slot_ids
-        clash = np.flatnonzero(attempted & ((occ == O.AGENT) | shared))  # flat (E*k) agents
-        if clash.size:
-            flag = np.zeros(self.num_envs, dtype=bool)
-            flag[clash // self.n_agents] = True
-            rows = np.flatnonzero(flag)
+        slots = np.where(attempted, plain_tgt, self._own_slot)  # the others: a private slot
+        rows = self._clash_rows(attempted & (occ == O.AGENT), slots)
+        if rows.size:
             fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
         moved = attempted & ~fail
         collided = attempted & fail
@@ -491,6 +487,28 @@ class CoverageCore:
         self._agent_plain[...] = np.where(moved, plain_tgt, self._agent_plain)
         w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
         return moved, collided, moved_idx
+
+    def _clash_rows(self, on_agent: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Envs (D,) where an attempted agent targets an agent's cell (on_agent (E,k)) or two
+        share a target (equal slots (E,k); agents that stay hold private slots)."""
+        k = self.n_agents
+        if k <= _PAIRWISE_MAX_AGENTS:
+            # k(k-1)/2 column compares beat scattering into a (E*H*W) scratch array, whose
+            # cache lines are cold at every step
+            flag = on_agent[:, 0].copy()
+            for i in range(1, k):
+                flag |= on_agent[:, i]
+            for i in range(k):
+                for j in range(i + 1, k):
+                    flag |= slots[:, i] == slots[:, j]
+            return np.flatnonzero(flag)
+        # every slot gets its agent's index; reading back another index means sharing
+        self._scratch[slots] = self._slot_ids
+        shared = self._scratch[slots] != self._slot_ids
+        clash = np.flatnonzero(on_agent | shared)  # flat (E*k) agents
+        flag = np.zeros(self.num_envs, dtype=bool)
+        flag[clash // k] = True
+        return np.flatnonzero(flag)
 
     def _resolve_conflicts(
         self, tgt: np.ndarray, pos: np.ndarray, attempted: np.ndarray, fail: np.ndarray
