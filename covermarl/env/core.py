@@ -192,9 +192,10 @@ class CoverageCore:
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
         self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))
         # each episode's walk choices for every step, drawn when it starts (one hashing call
-        # over D x (T+1) x m beats two per step): entry (e, t*m + j), int8
-        self._walk = np.zeros((e, (config.max_steps + 1) * m), dtype=np.int8)
-        self._walk_at = (np.arange(e)[:, None] * self._walk.shape[1] + np.arange(m)).astype(np.intp)
+        # over D x (T+1) x m beats two per step): (T+1, E, m) int8, step-major so that a step
+        # reads one contiguous slice when the envs' clocks agree
+        self._walk = np.zeros((config.max_steps + 1, e, m), dtype=np.int8)
+        self._walk_at = np.arange(e * m, dtype=np.intp).reshape(e, m)  # e*m + j
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
@@ -284,7 +285,8 @@ class CoverageCore:
         self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
         code = O.move_codes(w.static[sel])  # (D,H,W)
         if self._walk.size:
-            self._walk[sel] = self._walk_table(self._dyn_keys[sel])
+            table = self._walk_table(self._dyn_keys[sel])  # (D, (T+1)*m)
+            self._walk[:, sel] = table.reshape(len(table), -1, self._walk.shape[2]).swapaxes(0, 1)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
@@ -412,7 +414,7 @@ class CoverageCore:
         if m == 0:
             return
         t = np.minimum(w.t, self.config.max_steps)  # the table ends at max_steps
-        at = self._walk_at + np.repeat(t * m, m).reshape(-1, m)
+        at = self._walk_at + np.repeat(t * self._walk_at.size, m).reshape(-1, m)
         choice = self._walk.reshape(-1)[at]  # (E,m) in 0..4, 4 = stay
         old = self._dyn_pad
         new = old + self._delta_pad[choice]  # (E,m) padded cells
