@@ -2,6 +2,11 @@
 
 Every generated map has exactly one 4-connected free region, so 100% coverage is reachable.
 Generation is a pure function of each env's key and episode number (`covermarl.env.rng`).
+
+The connectivity check of a large batch is a hand-written flood fill over bit-packed rows
+(`_connected_bits`, ~6 maps per uint64 word per operation): `scipy.ndimage.label`, still
+used for small batches and wide maps, took 1.5 ms of a 1024-env paper-10x10 reset, the fill
+0.5 ms. Both are tested against each other (tests/env/test_maps_fast.py).
 """
 
 from __future__ import annotations
