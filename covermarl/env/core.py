@@ -158,10 +158,11 @@ class CoverageCore:
         # (E,k) agent ids 1..k: a scatter of full-shape values is ~2x one that broadcasts
         self._agent_ids = np.broadcast_to(np.arange(1, k + 1, dtype=np.uint8), (e, k)).copy()
         self._lower = np.tril(np.ones((k, k), dtype=bool), -1)  # lower[i, j]: j < i
-        # scratch cells for the shared-target check: E*H*W plain cells + one per agent (small
-        # ints keep it in cache)
+        # slots for the shared-target check: E*H*W plain cells + one private slot per agent;
+        # the scratch array over them is only used by larger teams (small ints: cache)
         id_type = np.int8 if k < 128 else np.int64
-        self._scratch = np.zeros(e * h * w + e * k, dtype=id_type)
+        scratch_size = e * h * w + e * k if k > _PAIRWISE_MAX_AGENTS else 0
+        self._scratch = np.zeros(scratch_size, dtype=id_type)
         self._own_slot = e * h * w + np.arange(e * k, dtype=np.int64).reshape(e, k)
         self._slot_ids = np.broadcast_to(np.arange(k, dtype=id_type), (e, k)).copy()
         self._scale = np.array([max(h - 1, 1), max(w - 1, 1)], dtype=np.float32)
