@@ -178,8 +178,6 @@ class CoverageCore:
         # overlap penalty per V (a cell gains at most one visit per step: V <= 1 + max_steps)
         self._overlap_lut = R.overlap_table(config.max_steps + 2, config)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
-        # per agent (E*k,): plain index + this = its cell in the visits channel (3)
-        self._state_shift_visits = np.repeat(self._state_shift[:, 0], k) + 3 * h * w
         self._flat_agents = np.arange(e * k)
         self._agent_pad = np.zeros((e, k), dtype=np.int64)
         self._ones = np.ones((e, k), dtype=np.float32)
@@ -189,6 +187,8 @@ class CoverageCore:
         # plain index + this = index of channel 1 (dynamic obstacles) in the state grid
         self._state_shift_dyn = np.repeat(self._state_shift, m, axis=1) + h * w  # (E,m)
         self._state_shift_agents = np.repeat(self._state_shift, k, axis=1)  # (E,k)
+        # per agent (E*k,): plain index + this = its cell in the visits channel (3)
+        self._state_shift_visits = self._state_shift_agents.reshape(-1) + 3 * h * w
         # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
         self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))

@@ -4,6 +4,10 @@ The core keeps one padded "canvas" per env, `(E, H + 2p, W + 2p, 3) uint8` with 
 (occupancy: 1 agent / 2 dynamic obstacle, static: 1 incl. the padding, visits: min(V, 255)),
 updated incrementally as things move. A z x z window is then a strided view of the canvas
 (`sliding_window_view`) indexed at the agents' positions: one gather, no per-agent loop.
+
+`crop_windows`, `move_table`, `action_masks` and `global_state_grid` compute from scratch
+what the core keeps incrementally (its strided window view, move codes, kept state grid);
+the tests check the core against them.
 """
 
 from __future__ import annotations

@@ -19,11 +19,7 @@ MAP, STARTS, DYNAMIC = 1, 2, 3
 
 def splitmix64(x: np.ndarray | np.integer | int) -> np.ndarray:
     """uint64 -> uint64 bijective mix (overflow wraps by design)."""
-    z = np.array(x, dtype=np.uint64)  # a copy: _mix works in place
-    if z.ndim == 0:  # only scalar arithmetic warns on overflow; arrays wrap silently
-        with np.errstate(over="ignore"):
-            return _mix(z)
-    return _mix(z)
+    return _mix(np.array(x, dtype=np.uint64))  # a copy: _mix works in place
 
 
 _M1, _M2 = np.uint64(0xBF58476D1CE4E5B9), np.uint64(0x94D049BB133111EB)
@@ -34,6 +30,10 @@ _BLOCK = 1 << 15
 
 def _mix(z: np.ndarray) -> np.ndarray:
     """SplitMix64 finaliser of a fresh uint64 array z, in place (z is returned)."""
+    if z.ndim == 0:  # only scalar arithmetic warns on overflow; arrays wrap silently
+        with np.errstate(over="ignore"):
+            _mix_block(z, np.empty_like(z))
+        return z
     if z.size <= _BLOCK or not (z.flags.c_contiguous or z.flags.f_contiguous):
         _mix_block(z, np.empty_like(z))
         return z
@@ -67,12 +67,7 @@ def hash_u64(key: np.ndarray, *counters: np.ndarray | int) -> np.ndarray:
     """Hash key (D,) with counters broadcasting against it -> uint64 array."""
     h = np.asarray(key, dtype=np.uint64)
     for c in counters:
-        x = np.asarray(h ^ splitmix64(c))  # fresh, so it can be mixed in place
-        if x.ndim == 0:
-            with np.errstate(over="ignore"):
-                h = _mix(x)
-        else:
-            h = _mix(x)
+        h = _mix(np.asarray(h ^ splitmix64(c)))  # fresh, so it can be mixed in place
     return h
 
 
