@@ -153,7 +153,9 @@ class CoverageCore:
         self._plain_base = (np.arange(e, dtype=np.int64) * h * w)[:, None]  # (E,1)
         # plain index + this = index of channel 0 of that cell in the (E,5,H,W) state grid
         self._state_shift = (np.arange(e, dtype=np.int64) * 4 * h * w)[:, None]  # (E,1)
-        self._delta_pad = ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1]  # (5,)
+        # an agent or obstacle is addressed by the flat canvas offset of its cell's OCC byte
+        # (3 * padded cell + OCC): no multiply at each canvas read or write
+        self._delta_byte = 3 * (ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1])  # (5,)
         self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
         # (E,k) agent ids 1..k: a scatter of full-shape values is ~2x one that broadcasts
         self._agent_ids = np.broadcast_to(np.arange(1, k + 1, dtype=np.uint8), (e, k)).copy()
@@ -174,15 +176,18 @@ class CoverageCore:
             for dc in range(-r, r + 1)
             if 0 < abs(dr) + abs(dc) <= config.d_margin
         ]
-        self._near_deltas = [3 * d + O.OCC for d in near]  # offsets of OCC bytes in the canvas
-        # overlap penalty per V (a cell gains at most one visit per step: V <= 1 + max_steps)
-        self._overlap_lut = R.overlap_table(config.max_steps + 2, config)
+        self._near_deltas = [3 * d for d in near]  # byte offsets between OCC bytes
+        # every reward term per step outcome (`rewards.outcome_code`); a cell gains at most
+        # one visit per step, so V_tot <= max_steps before a step
+        self._terms_lut, self._reward_lut = R.outcome_table(config.max_steps + 1, config)
+        # drain per energy state (inactive, NoOp, move) when there is no battery to update
+        self._drain_lut = np.array([0.0, config.idle_drain, config.lambda1 * 1.0], np.float32)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
         self._flat_agents = np.arange(e * k)
-        self._agent_pad = np.zeros((e, k), dtype=np.int64)
+        self._agent_byte = np.zeros((e, k), dtype=np.int64)
         self._ones = np.ones((e, k), dtype=np.float32)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
-        self._dyn_pad = np.zeros((e, m), dtype=np.int64)
+        self._dyn_byte = np.zeros((e, m), dtype=np.int64)
         self._dyn_plain = np.zeros((e, m), dtype=np.int64)
         # plain index + this = index of channel 1 (dynamic obstacles) in the state grid
         self._state_shift_dyn = np.repeat(self._state_shift, m, axis=1) + h * w  # (E,m)
@@ -197,10 +202,11 @@ class CoverageCore:
         # reads one contiguous slice when the envs' clocks agree
         self._walk = np.zeros((config.max_steps + 1, e, m), dtype=np.int8)
         self._walk_at = np.arange(e * m, dtype=np.intp).reshape(e, m)  # e*m + j
+        self._walk_cur = self._walk_at.copy()  # (E,m) this step's entries: t*E*m + e*m + j
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
-        self._window_shift = p * wp + p
+        self._window_shift = 3 * (p * wp + p) + O.OCC  # agent byte - this = window start
         # normalised (row, col) of each plain cell as one complex64 (two float32s)
         rows_f = np.arange(h, dtype=np.float32)[:, None] / self._scale[0]
         cols_f = np.arange(w, dtype=np.float32)[None, :] / self._scale[1]
@@ -276,9 +282,11 @@ class CoverageCore:
         sel = slice(None) if idx is None else idx
         wp = self.width + 2 * p
         ap, dp = w.agent_pos[sel], w.dyn_pos[sel]
-        self._agent_pad[sel] = self._pad_base[sel] + (ap[..., 0] + p) * wp + ap[..., 1] + p
+        agent_cell = self._pad_base[sel] + (ap[..., 0] + p) * wp + ap[..., 1] + p
+        self._agent_byte[sel] = 3 * agent_cell + O.OCC
         self._agent_plain[sel] = self._plain_base[sel] + ap[..., 0] * self.width + ap[..., 1]
-        self._dyn_pad[sel] = self._pad_base[sel] + (dp[..., 0] + p) * wp + dp[..., 1] + p
+        dyn_cell = self._pad_base[sel] + (dp[..., 0] + p) * wp + dp[..., 1] + p
+        self._dyn_byte[sel] = 3 * dyn_cell + O.OCC
         self._dyn_plain[sel] = self._plain_base[sel] + dp[..., 0] * self.width + dp[..., 1]
         self._state[sel, 2] = w.static[sel]
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
@@ -288,6 +296,7 @@ class CoverageCore:
         if self._walk.size:
             table = self._walk_table(self._dyn_keys[sel])  # (D, (T+1)*m)
             self._walk[:, sel] = table.reshape(len(table), -1, self._walk.shape[2]).swapaxes(0, 1)
+        self._set_walk_cursor(sel)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         self._derived_for = w
 
@@ -308,43 +317,42 @@ class CoverageCore:
         self.move_dynamic_obstacles(running, all_running)
         attempted = active & (actions != NOOP)
         moved, collided, moved_idx = self.resolve_agent_moves(actions, attempted)
-        v_prev = self.update_visits(moved, moved_idx)
-        energy, depleted = self.drain_battery(attempted, active)
+        visit = self.update_visits(moved, moved_idx)
+        energy_state = active.view(np.uint8) + attempted.view(np.uint8)  # attempted => active
+        energy, depleted = self.drain_battery(attempted, active, energy_state)
         near = self.near_dynamic_obstacles(active)
         near &= ~collided
 
-        e, k = self.num_envs, self.n_agents
-        terms = np.empty((e, k, 4), dtype=np.float32)  # (E,k,4) in REWARD_TERMS order
-        R.cover_reward(moved, v_prev, cfg, out=terms[..., 0])
-        terms[..., 1] = self._overlap_lut[v_prev]  # v_prev is 0 where nobody moved
-        R.energy_reward(attempted, active, cfg, out=terms[..., 2])
-        R.collision_reward(collided, near, cfg, out=terms[..., 3])
+        # rewards: every term is a table row per outcome (see `rewards.outcome_table`)
+        contact = collided.view(np.uint8) * np.uint8(2)
+        contact += near.view(np.uint8)
+        code = R.outcome_code(visit, energy_state, contact)  # (E,k)
+        terms = np.take(self._terms_lut, code, axis=0)  # (E,k,4) in REWARD_TERMS order
+        reward = np.take(self._reward_lut, code)  # (E,k), the terms summed left to right
         finished = w.covered == w.free_cells
         if cfg.battery_capacity is not None:  # without a battery nobody ever drops out
             finished |= ~w.alive.any(-1)
         if all_running:
             w.t += 1
+            self._walk_cur += self._walk_cur.size
             terminated = finished
             truncated = ~terminated & (w.t >= cfg.max_steps)
         else:
             w.t += running
+            self._set_walk_cursor(slice(None))
             terminated = running & finished
             truncated = running & ~terminated & (w.t >= cfg.max_steps)
         agent_terminated = ~w.alive
         if terminated.any():
             agent_terminated |= terminated[:, None]
         coverage = w.covered / w.free_cells  # (E,) float64
-
-        reward = terms[..., 0] + terms[..., 1]  # (E,k), summed left to right as np.sum does
-        reward += terms[..., 2]
-        reward += terms[..., 3]
         self._first[:] = False
         obs = self.observe()
         done = terminated | truncated
         done_idx = np.flatnonzero(done)
         if done_idx.size == 0:
             final_obs = self._empty_obs(obs)
-        elif done_idx.size == e and self.autoreset:  # all at once (equal episode lengths)
+        elif done_idx.size == self.num_envs and self.autoreset:  # all at once (equal lengths)
             final_obs = obs
             self._new_episodes(done_idx)
             obs = self.observe()
@@ -389,7 +397,7 @@ class CoverageCore:
         if a.dtype.kind not in "iu":  # np.issubdtype costs ~8 us a call
             raise TypeError(f"actions must be integers, got dtype {a.dtype}")
         a = a.astype(np.int64, copy=False)
-        if (a.view(np.uint64) > NOOP).any():  # negative actions wrap to huge values
+        if a.view(np.uint64).max() > NOOP:  # negative actions wrap to huge values
             bad = np.argwhere((a < 0) | (a > NOOP))[0]
             raise ValueError(
                 f"action {int(a[tuple(bad)])} of env {bad[0]} agent_{bad[1]} is outside 0..4"
@@ -414,14 +422,17 @@ class CoverageCore:
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        t = np.minimum(w.t, self.config.max_steps)  # the table ends at max_steps
-        at = self._walk_at + np.repeat(t * self._walk_at.size, m).reshape(-1, m)
+        if all_running:
+            at = self._walk_cur
+        else:  # a frozen env's clock may stand at max_steps, where the table ends
+            t = np.minimum(w.t, self.config.max_steps)
+            at = self._walk_at + np.repeat(t * self._walk_at.size, m).reshape(-1, m)
         choice = self._walk.reshape(-1)[at]  # (E,m) in 0..4, 4 = stay
-        old = self._dyn_pad
-        new = old + self._delta_pad[choice]  # (E,m) padded cells
+        old = self._dyn_byte  # (E,m)
+        new = old + np.take(self._delta_byte, choice)
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
         # no static obstacle and no agent there (agents do not move during this stage)
-        ok = (cf[3 * new + O.STATIC] == 0) & (cf[3 * new + O.OCC] != O.AGENT)
+        ok = (cf[new + (O.STATIC - O.OCC)] == 0) & (cf[new] != O.AGENT)
         if not all_running:
             ok &= running[:, None]
         # In index order, obstacle j needs its target off every obstacle as it stands then:
@@ -429,15 +440,22 @@ class CoverageCore:
         # staying, new == old, never counts as a move). m^2 comparisons, no canvas writes.
         now = old.copy()  # (E,m) cells as the walk proceeds
         for j in range(m):
-            okj, nj = ok[:, j], new[:, j]
+            okj, nj = ok[:, j], new[:, j]  # views: `ok` ends as the moves that happen
             for i in range(m):
                 okj &= nj != now[:, i]
             now[:, j] = np.where(okj, nj, now[:, j])
-        cf[3 * old + O.OCC] = np.where(ok, 0, O.DYNAMIC)
-        cf[3 * now + O.OCC] = O.DYNAMIC  # after the clears: a vacated cell may be re-entered
-        self._dyn_pad[...] = now
-        self._dyn_plain += self._delta_plain[np.where(ok, choice, NOOP)]
+        cf[old] = 0
+        cf[now] = O.DYNAMIC  # after the clears: a vacated cell may be re-entered
+        old[...] = now
+        plain_step = np.take(self._delta_plain, choice)
+        plain_step *= ok
+        self._dyn_plain += plain_step
         w.dyn_pos[...] = np.take(self._cell_rc, self._dyn_plain - self._plain_base_m, axis=0)
+
+    def _set_walk_cursor(self, sel: slice | np.ndarray) -> None:
+        """Point the envs `sel` at their walk-table entries of step t (<= max_steps)."""
+        t = np.minimum(self.world.t[sel], self.config.max_steps)[:, None]
+        self._walk_cur[sel] = self._walk_at[sel] + t * self._walk_at.size
 
     def _walk_table(self, keys: np.ndarray) -> np.ndarray:
         """`dynamic_choices(keys, t, m)` for t = 0..max_steps, with the counter hashes looked
@@ -466,14 +484,14 @@ class CoverageCore:
         indices (M,) into (E*k) of the agents that moved."""
         w = self.world
         cf = self._canvas.reshape(-1)
-        pos = self._agent_pad  # (E,k) padded cells
+        pos = self._agent_byte  # (E,k)
         # targets of attempted moves are inside the grid (mask); others "target" their cell
-        tgt = pos + self._delta_pad[actions]
-        occ = cf[3 * tgt + O.OCC]
+        tgt = pos + np.take(self._delta_byte, actions)
+        occ = cf[tgt]
         fail = attempted & (occ == O.DYNAMIC)
         # Cheap pre-check: without a target on an agent's cell and without two attempted
         # agents sharing a target, nothing but dynamic obstacles can make a move fail.
-        plain_tgt = self._agent_plain + self._delta_plain[actions]
+        plain_tgt = self._agent_plain + np.take(self._delta_plain, actions)
         slots = np.where(attempted, plain_tgt, self._own_slot)  # the others: a private slot
         rows = self._clash_rows(attempted & (occ == O.AGENT), slots)
         if rows.size:
@@ -484,8 +502,8 @@ class CoverageCore:
         # whole-array writes (an agent that stays is cleared and written back): fewer calls
         # than gathering the movers first
         new = np.where(moved, tgt, pos)
-        cf[3 * pos + O.OCC] = 0
-        cf[3 * new + O.OCC] = O.AGENT
+        cf[pos] = 0
+        cf[new] = O.AGENT
         pos[...] = new
         self._agent_plain[...] = np.where(moved, plain_tgt, self._agent_plain)
         w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
@@ -558,37 +576,47 @@ class CoverageCore:
         return fail
 
     def update_visits(self, moved: np.ndarray, moved_idx: np.ndarray) -> np.ndarray:
-        """Stage 3: V_tot += 1 on entered cells. Returns V_tot before the visit (E,k) int32
-        (0 where the agent did not move)."""
+        """Stage 3: V_tot += 1 on entered cells. Returns the entered cell's V_tot after the
+        visit (E,k) int32, 0 where the agent did not move (the `visit` of
+        `rewards.outcome_code`: V_tot before the step + 1)."""
         w = self.world
-        v_prev = np.zeros(moved.shape, dtype=np.int32)
+        visit = np.zeros(moved.shape, dtype=np.int32)
         if moved_idx.size:
             cells = self._agent_plain.reshape(-1)[moved_idx]  # entered plain cells
             vf = w.visits.reshape(-1)
             v = vf[cells]
-            v_prev.reshape(-1)[moved_idx] = v
             v += 1
             vf[cells] = v  # targets of successful moves are distinct
+            visit.reshape(-1)[moved_idx] = v
             v8 = np.minimum(v, 255).astype(np.uint8)
             cf = self._canvas.reshape(-1)
-            cf[3 * self._agent_pad.reshape(-1)[moved_idx] + O.VISITS] = v8
+            cf[self._agent_byte.reshape(-1)[moved_idx] + (O.VISITS - O.OCC)] = v8
             sf = self._state.reshape(-1)
             s3 = cells + self._state_shift_visits[moved_idx]  # visits channel of the cell
             sf[s3] = v8
             sf[s3 + self._hw] = 1  # covered channel
-            first = moved_idx[v == 1]  # agents that entered an uncovered cell
-            w.covered += np.bincount(first // self.n_agents, minlength=self.num_envs)
-        return v_prev
+            w.covered += self._per_env_count(visit == 1)  # newly covered cells
+        return visit
+
+    def _per_env_count(self, flags: np.ndarray) -> np.ndarray:
+        """(E,k) bool -> (E,) count per env; column adds beat a reduction over a short axis."""
+        k = self.n_agents
+        if k > 8:
+            return flags.sum(axis=1)
+        f = flags.view(np.uint8)
+        total = f[:, 0].copy()
+        for i in range(1, k):
+            total += f[:, i]
+        return total
 
     def drain_battery(
-        self, attempted: np.ndarray, active: np.ndarray
+        self, attempted: np.ndarray, active: np.ndarray, energy_state: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Battery: drains (E,k) float32 and which agents ran empty this step (E,k) bool."""
+        """Battery: drains (E,k) float32 and which agents ran empty this step (E,k) bool.
+        energy_state (E,k): 0 inactive, 1 NoOp, 2 move attempt."""
         w, cfg = self.world, self.config
         if cfg.battery_capacity is None:  # the same float32 numbers, without a float64 pass
-            f32 = np.float32
-            drained = np.where(attempted, f32(cfg.lambda1 * 1.0), f32(cfg.idle_drain)) * active
-            return drained, np.zeros_like(active)
+            return np.take(self._drain_lut, energy_state), np.zeros_like(active)
         drain = np.where(attempted, cfg.lambda1 * 1.0, cfg.idle_drain) * active
         w.battery -= drain
         depleted = active & (w.battery <= _BATTERY_EPS)
@@ -608,7 +636,7 @@ class CoverageCore:
             near = O.near_dynamic(w.agent_pos, w.dyn_pos, self.window, self.config.d_margin)
             return near & active
         # one gather per offset: broadcasting over a tiny last axis is slower in NumPy
-        cf, at = self._canvas.reshape(-1), 3 * self._agent_pad
+        cf, at = self._canvas.reshape(-1), self._agent_byte
         near = cf[at + self._near_deltas[0]] == O.DYNAMIC
         for delta in self._near_deltas[1:]:
             near |= cf[at + delta] == O.DYNAMIC
@@ -620,9 +648,9 @@ class CoverageCore:
         of the envs indexed by `rows`."""
         w, cfg = self.world, self.config
         sel = slice(None) if rows is None else rows
-        n_env, k = self._agent_pad[sel].shape
+        n_env, k = self._agent_byte[sel].shape
         # the window centred on padded cell g starts at cell g - p*Wp - p (p = z // 2)
-        etr = self._window_view()[self._agent_pad[sel] - self._window_shift]  # (E,k,3,z,z)
+        etr = self._window_view()[self._agent_byte[sel] - self._window_shift]  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
         base = self._plain_base_k if rows is None else self._plain_base_k[rows]
         pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)
@@ -661,14 +689,17 @@ class CoverageCore:
         )
 
     def _window_view(self) -> np.ndarray:
-        """(N,3,z,z) read-only strided view of the canvas: entry g is the window whose
-        centre is padded cell g (rebuilt when the canvas array was replaced)."""
+        """(N,3,z,z) read-only strided view of the canvas: entry b is the window whose
+        top-left cell starts at canvas byte b (rebuilt when the canvas array was replaced)."""
         if self._view_of is not self._canvas:
             c, z = self._canvas, self.window
             wp = c.shape[2]
             n = c.shape[0] * c.shape[1] * wp - (z - 1) * (wp + 1)  # windows inside the buffer
-            self._view = as_strided(
-                c.reshape(-1), shape=(n, 3, z, z), strides=(3, 1, 3 * wp, 3), writeable=False
+            self._view = as_strided(  # only every third entry (a cell start) is ever read
+                c.reshape(-1),
+                shape=(3 * n - 2, 3, z, z),
+                strides=(1, 1, 3 * wp, 3),
+                writeable=False,
             )
             self._view_of = c
         return self._view

@@ -71,3 +71,58 @@ def collision_reward(
     obstacle in the window is within d_margin (Manhattan) after the move, else 0."""
     close = np.where(near, np.float32(-cfg.proximity_penalty), np.float32(0.0))
     return _result(np.where(collided, np.float32(-cfg.collision_penalty), close), out)
+
+
+# --- all terms as one table over step outcomes ----------------------------------------------
+# A step's outcome for one agent is three small numbers; `outcome_code` packs them into one
+# row index of `outcome_table`, so the core gets the four terms and their sum with two table
+# lookups instead of about fifteen array passes. The table is these pure functions evaluated
+# on every outcome, so the two cannot disagree.
+#   visit: 0 = did not move, v + 1 = moved into a cell with V_tot = v before the step
+#   energy: 0 = inactive (battery already empty), 1 = NoOp, 2 = move attempt
+#   contact: 0 = nothing, 1 = dynamic obstacle near (no collision), 2 = collided
+ENERGY_STATES = 3
+CONTACT_STATES = 3
+_ROW = ENERGY_STATES * CONTACT_STATES
+
+
+def outcome_code(
+    visit: np.ndarray, energy: np.ndarray, contact: np.ndarray, out: np.ndarray | None = None
+) -> np.ndarray:
+    """Row of `outcome_table` per agent: visit, energy, contact (E,k) ints -> (E,k) int."""
+    code = np.multiply(visit, _ROW, out=out)
+    code += energy * CONTACT_STATES
+    code += contact
+    return code
+
+
+def outcome_table(max_visits: int, cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Every term on every outcome with V_tot <= max_visits -> terms (N,4) float32 in
+    `REWARD_TERMS` order and their sum (N,) float32, added left to right (as the core always
+    has: cover + overlap, + energy, + collision)."""
+    visit, energy, contact = (
+        a.reshape(-1)
+        for a in np.meshgrid(
+            np.arange(max_visits + 2),
+            np.arange(ENERGY_STATES),
+            np.arange(CONTACT_STATES),
+            indexing="ij",
+        )
+    )
+    assert np.array_equal(outcome_code(visit, energy, contact), np.arange(visit.size))
+    moved, v_prev = visit > 0, np.maximum(visit - 1, 0)
+    attempted, active = energy == 2, energy >= 1
+    collided, near = contact == 2, contact == 1
+    terms = np.stack(
+        [
+            cover_reward(moved, v_prev, cfg),
+            overlap_reward(moved, v_prev, cfg),
+            energy_reward(attempted, active, cfg),
+            collision_reward(collided, near, cfg),
+        ],
+        axis=-1,
+    )
+    total = terms[:, 0] + terms[:, 1]
+    total += terms[:, 2]
+    total += terms[:, 3]
+    return terms, total
