@@ -130,7 +130,22 @@ class CoverageCore:
             covered=np.zeros(e, dtype=np.int64),
             done=np.zeros(e, dtype=bool),
         )
-        self._canvas = np.zeros((e, h + 2 * p, w + 2 * p, 3), dtype=np.uint8)
+        # The canvas: every env's padded grid in one array of cells (3 bytes: OCC, STATIC,
+        # VISITS), the padding shared between neighbours. A canvas row is W grid cells and p
+        # padding cells, which are also the next row's left padding; an env is H rows and p
+        # padding rows, which are also the next env's top padding. Each z x z window around
+        # a grid cell then lies on its env's cells and padding only (`_window_view`), in
+        # 0.6x the cells of separately padded grids (10x10, z=9) and so in fewer cache lines.
+        wq = w + p  # cells per canvas row
+        env_cells = (h + p) * wq
+        origin = p * wq + p  # cell of env 0's (0, 0)
+        self._row_cells = wq
+        self._canvas = np.zeros((origin + e * env_cells, 3), dtype=np.uint8)
+        self._canvas[:, O.STATIC] = 1  # padding is static obstacle, and never changes
+        # (E,H,W,3) writeable view of the grid cells
+        self._grid = as_strided(
+            self._canvas[origin:], shape=(e, h, w, 3), strides=(3 * env_cells, 3 * wq, 3, 1)
+        )
         self._env_keys = np.zeros(e, dtype=np.uint64)  # per env, from its seed
         self._episode = np.zeros(e, dtype=np.int64)  # episodes started since seeding
         self._dyn_keys = np.zeros(e, dtype=np.uint64)  # per episode, for obstacle walks
@@ -147,15 +162,14 @@ class CoverageCore:
         # --- derived state and constants for the fast paths (not part of any interface) ---
         # Cells are addressed by flat indices: "padded" = index into the canvas cells
         # (E*Hp*Wp), "plain" = index into (E*H*W). A move is one added delta in each.
-        hp, wp = h + 2 * p, w + 2 * p
         self._hw = h * w
-        self._pad_base = (np.arange(e, dtype=np.int64) * hp * wp)[:, None]  # (E,1)
+        self._pad_base = (origin + np.arange(e, dtype=np.int64) * env_cells)[:, None]  # (E,1)
         self._plain_base = (np.arange(e, dtype=np.int64) * h * w)[:, None]  # (E,1)
         # plain index + this = index of channel 0 of that cell in the (E,5,H,W) state grid
         self._state_shift = (np.arange(e, dtype=np.int64) * 4 * h * w)[:, None]  # (E,1)
         # an agent or obstacle is addressed by the flat canvas offset of its cell's OCC byte
         # (3 * padded cell + OCC): no multiply at each canvas read or write
-        self._delta_byte = 3 * (ACTION_DELTAS[:, 0] * wp + ACTION_DELTAS[:, 1])  # (5,)
+        self._delta_byte = 3 * (ACTION_DELTAS[:, 0] * wq + ACTION_DELTAS[:, 1])  # (5,)
         self._delta_plain = ACTION_DELTAS[:, 0] * w + ACTION_DELTAS[:, 1]  # (5,)
         # (E,k) agent ids 1..k: a scatter of full-shape values is ~2x one that broadcasts
         self._agent_ids = np.broadcast_to(np.arange(1, k + 1, dtype=np.uint8), (e, k)).copy()
@@ -171,7 +185,7 @@ class CoverageCore:
         # proximity: padded deltas of the cells within d_margin (Manhattan) inside the window
         r = min(config.d_margin, p)
         near = [
-            dr * wp + dc
+            dr * wq + dc
             for dr in range(-r, r + 1)
             for dc in range(-r, r + 1)
             if 0 < abs(dr) + abs(dc) <= config.d_margin
@@ -180,10 +194,12 @@ class CoverageCore:
         # every reward term per step outcome (`rewards.outcome_code`); a cell gains at most
         # one visit per step, so V_tot <= max_steps before a step
         self._terms_lut, self._reward_lut = R.outcome_table(config.max_steps + 1, config)
+        self._visits_u8 = np.minimum(np.arange(config.max_steps + 2), 255).astype(np.uint8)
         # drain per energy state (inactive, NoOp, move) when there is no battery to update
         self._drain_lut = np.array([0.0, config.idle_drain, config.lambda1 * 1.0], np.float32)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
         self._flat_agents = np.arange(e * k)
+        self._agent_index = np.arange(k)  # (k,)
         self._agent_byte = np.zeros((e, k), dtype=np.int64)
         self._ones = np.ones((e, k), dtype=np.float32)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
@@ -206,7 +222,7 @@ class CoverageCore:
         self._derived_for: World | None = None  # the World the derived arrays describe
         self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
         self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
-        self._window_shift = 3 * (p * wp + p) + O.OCC  # agent byte - this = window start
+        self._window_shift = 3 * (p * wq + p) + O.OCC  # agent byte - this = window start
         # normalised (row, col) of each plain cell as one complex64 (two float32s)
         rows_f = np.arange(h, dtype=np.float32)[:, None] / self._scale[0]
         cols_f = np.arange(w, dtype=np.float32)[None, :] / self._scale[1]
@@ -241,7 +257,7 @@ class CoverageCore:
 
     def _new_episodes(self, idx: np.ndarray) -> None:
         """Start the next episode of the envs `idx` (D,): map, starts, obstacle key."""
-        cfg, w, p = self.config, self.world, self.pad
+        cfg, w = self.config, self.world
         self._episode[idx] += 1
         keys, eps = self._env_keys[idx], self._episode[idx]
         static = generate_static(cfg, keys, eps)  # (D,H,W)
@@ -260,33 +276,29 @@ class CoverageCore:
         w.t[idx] = 0
         w.free_cells[idx] = (~static).reshape(len(idx), -1).sum(1)
         w.covered[idx] = self.n_agents
-        # built in place when every env resets: fresh megabytes cost page faults
-        full = len(idx) == self.num_envs
-        c = self._canvas if full else np.empty((len(idx), *self._canvas.shape[1:]), np.uint8)
-        c[..., O.OCC] = 0
-        c[..., O.VISITS] = 0
-        c[..., O.STATIC] = 1
-        c[:, p : p + self.height, p : p + self.width, O.STATIC] = static
-        c[d, agents[..., 0] + p, agents[..., 1] + p, O.OCC] = O.AGENT
-        c[d, dyn[..., 0] + p, dyn[..., 1] + p, O.OCC] = O.DYNAMIC
-        c[d, agents[..., 0] + p, agents[..., 1] + p, O.VISITS] = 1
-        if not full:
-            self._canvas[idx] = c
         self._first[idx] = True
-        self._sync_derived(None if full else idx)
+        self._sync_derived(None if len(idx) == self.num_envs else idx)
 
     def _sync_derived(self, idx: np.ndarray | None = None) -> None:
-        """Recompute the flat indices and the kept state-grid channels from `world` (for the
-        envs `idx`, or all). Also run when `world` was replaced from outside (checkpoints)."""
-        w, p = self.world, self.pad
+        """Recompute the canvas, the flat indices and the kept state-grid channels from
+        `world` (for the envs `idx`, or all). Also run when `world` was replaced from outside
+        (checkpoints)."""
+        w, wq = self.world, self._row_cells
         sel = slice(None) if idx is None else idx
-        wp = self.width + 2 * p
         ap, dp = w.agent_pos[sel], w.dyn_pos[sel]
-        agent_cell = self._pad_base[sel] + (ap[..., 0] + p) * wp + ap[..., 1] + p
-        self._agent_byte[sel] = 3 * agent_cell + O.OCC
+        # the canvas cells, in place when every env is rebuilt: fresh megabytes cost page faults
+        c = self._grid if idx is None else np.empty((len(ap), *self._grid.shape[1:]), np.uint8)
+        c[..., O.OCC] = 0
+        c[..., O.STATIC] = w.static[sel]
+        np.minimum(w.visits[sel], 255, out=c[..., O.VISITS], casting="unsafe")
+        d = np.arange(len(ap))[:, None]
+        c[d, ap[..., 0], ap[..., 1], O.OCC] = O.AGENT
+        c[d, dp[..., 0], dp[..., 1], O.OCC] = O.DYNAMIC
+        if idx is not None:
+            self._grid[idx] = c
+        self._agent_byte[sel] = 3 * (self._pad_base[sel] + ap[..., 0] * wq + ap[..., 1]) + O.OCC
         self._agent_plain[sel] = self._plain_base[sel] + ap[..., 0] * self.width + ap[..., 1]
-        dyn_cell = self._pad_base[sel] + (dp[..., 0] + p) * wp + dp[..., 1] + p
-        self._dyn_byte[sel] = 3 * dyn_cell + O.OCC
+        self._dyn_byte[sel] = 3 * (self._pad_base[sel] + dp[..., 0] * wq + dp[..., 1]) + O.OCC
         self._dyn_plain[sel] = self._plain_base[sel] + dp[..., 0] * self.width + dp[..., 1]
         self._state[sel, 2] = w.static[sel]
         self._state[sel, 3] = np.minimum(w.visits[sel], 255)
@@ -495,7 +507,10 @@ class CoverageCore:
         slots = np.where(attempted, plain_tgt, self._own_slot)  # the others: a private slot
         rows = self._clash_rows(attempted & (occ == O.AGENT), slots)
         if rows.size:
-            fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
+            # `take` copies whole (k,) rows; fancy indexing iterates a sub-array per row
+            sub = [np.take(x, rows, axis=0) for x in (tgt, pos, attempted, fail)]
+            at = (rows * self.n_agents)[:, None] + self._agent_index  # (D,k) flat agents
+            np.put(fail, at, self._resolve_conflicts(*sub))
         moved = attempted & ~fail
         collided = attempted & fail
         moved_idx = np.flatnonzero(moved)
@@ -588,7 +603,7 @@ class CoverageCore:
             v += 1
             vf[cells] = v  # targets of successful moves are distinct
             visit.reshape(-1)[moved_idx] = v
-            v8 = np.minimum(v, 255).astype(np.uint8)
+            v8 = np.take(self._visits_u8, v)  # V_tot as the uint8 channels hold it
             cf = self._canvas.reshape(-1)
             cf[self._agent_byte.reshape(-1)[moved_idx] + (O.VISITS - O.OCC)] = v8
             sf = self._state.reshape(-1)
@@ -653,15 +668,14 @@ class CoverageCore:
         etr = self._window_view()[self._agent_byte[sel] - self._window_shift]  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
         base = self._plain_base_k if rows is None else self._plain_base_k[rows]
-        pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)
-        pos = pos_c.view(np.float32).reshape(n_env, k, 2)  # row/(H-1), col/(W-1)
+        pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)/(H-1, W-1)
         cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
         if cfg.battery_capacity is None:
             batt = self._ones[:n_env]  # only read below
         else:
             batt = (w.battery[sel] / cfg.battery_capacity).astype(np.float32)
         if cfg.observation == "pil":
-            grid, vector = O.pil_codes(etr), pos
+            grid, vector = O.pil_codes(etr), pos_c.view(np.float32).reshape(n_env, k, 2)
         else:
             grid = etr
             vector = np.empty((n_env, k, 4), dtype=np.float32)
@@ -692,13 +706,12 @@ class CoverageCore:
         """(N,3,z,z) read-only strided view of the canvas: entry b is the window whose
         top-left cell starts at canvas byte b (rebuilt when the canvas array was replaced)."""
         if self._view_of is not self._canvas:
-            c, z = self._canvas, self.window
-            wp = c.shape[2]
-            n = c.shape[0] * c.shape[1] * wp - (z - 1) * (wp + 1)  # windows inside the buffer
+            c, z, wq = self._canvas, self.window, self._row_cells
+            n = len(c) - (z - 1) * (wq + 1)  # windows inside the buffer
             self._view = as_strided(  # only every third entry (a cell start) is ever read
                 c.reshape(-1),
                 shape=(3 * n - 2, 3, z, z),
-                strides=(1, 1, 3 * wp, 3),
+                strides=(1, 1, 3 * wq, 3),
                 writeable=False,
             )
             self._view_of = c
@@ -726,12 +739,12 @@ class CoverageCore:
         return out
 
     # ------------------------------------------------------------------ checkpoints
-    # (checkpoints written before the move codes also hold "_move_ok"; it is derived, so ignored)
-    _SNAPSHOT = ("_canvas", "_env_keys", "_episode", "_dyn_keys", "_seeded", "_first")
+    # (older checkpoints also hold "_move_ok" and "_canvas"; both are derived, so ignored)
+    _SNAPSHOT = ("_env_keys", "_episode", "_dyn_keys", "_seeded", "_first")
 
     def state_dict(self) -> dict[str, Any]:
         """A deep copy of everything that determines the future of this core (world, seeds,
-        episode counters, canvas, last observation): `load_state_dict` on a core with the
+        episode counters, last observation): `load_state_dict` on a core with the
         same config and E continues the exact same episode stream."""
         state: dict[str, Any] = {name: _copy(getattr(self, name)) for name in self._SNAPSHOT}
         state["world"] = self.world.copy()
@@ -753,6 +766,16 @@ class CoverageCore:
         self.world = state["world"].copy()
         self._obs = None if state["obs"] is None else state["obs"].copy()
         self._sync_derived()
+
+    def padded_canvas(self) -> np.ndarray:
+        """(E, H+2p, W+2p, 3) uint8: each env's canvas cells with padding of its own (static
+        obstacle), the layout the reference functions of `observations` take."""
+        e, h, w = self._grid.shape[:3]
+        p = self.pad
+        out = np.zeros((e, h + 2 * p, w + 2 * p, 3), dtype=np.uint8)
+        out[..., O.STATIC] = 1
+        out[:, p : p + h, p : p + w] = self._grid
+        return out
 
     @property
     def last_obs(self) -> Observation:

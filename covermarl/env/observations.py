@@ -1,9 +1,11 @@
 """Observation functions: window crops, masks and the global state, all batched.
 
-The core keeps one padded "canvas" per env, `(E, H + 2p, W + 2p, 3) uint8` with channels
+The core keeps the padded grids of all envs in one "canvas" of uint8 cells with channels
 (occupancy: 1 agent / 2 dynamic obstacle, static: 1 incl. the padding, visits: min(V, 255)),
-updated incrementally as things move. A z x z window is then a strided view of the canvas
-(`sliding_window_view`) indexed at the agents' positions: one gather, no per-agent loop.
+updated incrementally as things move (padding shared between neighbouring rows and envs, see
+`CoverageCore.__init__`). A z x z window is then a strided view of the canvas indexed at the
+agents' positions: one gather, no per-agent loop. The functions here take the plain layout,
+`(E, H + 2p, W + 2p, 3)` (`CoverageCore.padded_canvas`).
 
 `crop_windows`, `move_table`, `action_masks` and `global_state_grid` compute from scratch
 what the core keeps incrementally (its strided window view, move codes, kept state grid);

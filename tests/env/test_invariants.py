@@ -74,11 +74,11 @@ def check_state(core: CoverageCore, obs: Observation) -> None:
             pos = [r / max(core.height - 1, 1), c / max(core.width - 1, 1)]
             assert obs.vector[e, i, :2] == pytest.approx(pos)
     # the straightforward reference functions of `observations` agree with the fast paths
-    pad = core.pad
-    assert np.array_equal(obs.state_grid, O.global_state_grid(core._canvas, w.agent_pos, pad))
-    move_ok = O.move_table(core._canvas, pad)
+    pad, canvas = core.pad, core.padded_canvas()
+    assert np.array_equal(obs.state_grid, O.global_state_grid(canvas, w.agent_pos, pad))
+    move_ok = O.move_table(canvas, pad)
     assert np.array_equal(obs.mask, O.action_masks(move_ok, w.agent_pos, w.alive))
-    etr = O.crop_windows(core._canvas, w.agent_pos, core.window, pad)
+    etr = O.crop_windows(canvas, w.agent_pos, core.window, pad)
     assert np.array_equal(obs.grid, etr if cfg.observation == "etr" else O.pil_codes(etr))
     pos = O.normalised_positions(w.agent_pos, core.height, core.width)
     assert np.array_equal(obs.vector[..., :2], pos)

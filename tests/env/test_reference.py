@@ -174,3 +174,20 @@ def test_state_dict_continues_the_episode_stream() -> None:
     assert all(np.array_equal(a, b) for a, b in zip(expected, again, strict=True))
     with pytest.raises(ValueError, match="4 envs, this core has 2"):
         CoverageCore(cfg, num_envs=2).load_state_dict(snapshot)
+
+
+def test_state_from_an_older_core_loads() -> None:
+    # checkpoints of earlier versions also hold the canvas (in a per-env padded layout) and
+    # move table; both are derived from the world, so they are ignored and rebuilt
+    cfg = EnvConfig(height=5, width=7, n_static_obstacles=4, n_agents=2, n_dynamic_obstacles=2)
+    core = CoverageCore(cfg, num_envs=3)
+    core.reset(2)
+    trace(core, 7, seed=0)
+    snapshot = core.state_dict()
+    old = dict(snapshot, _canvas=core.padded_canvas())
+    expected = trace(core, 12, seed=1)
+    old["_move_ok"] = np.ones((3, 5, 7, 5), dtype=bool)
+    fresh = CoverageCore(cfg, num_envs=3)
+    fresh.load_state_dict(old)
+    got = trace(fresh, 12, seed=1)
+    assert all(np.array_equal(a, b) for a, b in zip(expected, got, strict=True))
