@@ -198,7 +198,7 @@ class CoverageCore:
         # drain per energy state (inactive, NoOp, move) when there is no battery to update
         self._drain_lut = np.array([0.0, config.idle_drain, config.lambda1 * 1.0], np.float32)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
-        self._flat_agents = np.arange(e * k)
+        self._mask_at = 5 * np.arange(e * k)  # + action = entry in the flat (E*k*5) mask
         self._agent_index = np.arange(k)  # (k,)
         self._agent_byte = np.zeros((e, k), dtype=np.int64)
         self._ones = np.ones((e, k), dtype=np.float32)
@@ -209,7 +209,7 @@ class CoverageCore:
         self._state_shift_dyn = np.repeat(self._state_shift, m, axis=1) + h * w  # (E,m)
         self._state_shift_agents = np.repeat(self._state_shift, k, axis=1)  # (E,k)
         # per agent (E*k,): plain index + this = its cell in the visits channel (3)
-        self._state_shift_visits = self._state_shift_agents.reshape(-1) + 3 * h * w
+        self._state_shift_visits = self._state_shift_agents + 3 * h * w  # (E,k)
         # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
         self._obstacle_hash = hrng.splitmix64(np.arange(m, dtype=np.uint64))
@@ -322,14 +322,17 @@ class CoverageCore:
         w, cfg = self.world, self.config
         all_running = not w.done.any()
         running = ~w.done  # frozen envs (autoreset off) do nothing
-        # (E,k) agents that act this step (a copy: the battery stage updates `alive`)
-        active = w.alive.copy() if all_running else w.alive & running[:, None]
+        # (E,k) agents that act this step; a copy where the battery stage updates `alive`
+        if not all_running:
+            active = w.alive & running[:, None]
+        else:
+            active = w.alive if cfg.battery_capacity is None else w.alive.copy()
         actions = self._check_actions(actions, self._obs.mask, running, all_running)
 
         self.move_dynamic_obstacles(running, all_running)
         attempted = active & (actions != NOOP)
-        moved, collided, moved_idx = self.resolve_agent_moves(actions, attempted)
-        visit = self.update_visits(moved, moved_idx)
+        moved, collided = self.resolve_agent_moves(actions, attempted)
+        visit = self.update_visits(moved)
         energy_state = active.view(np.uint8) + attempted.view(np.uint8)  # attempted => active
         energy, depleted = self.drain_battery(attempted, active, energy_state)
         near = self.near_dynamic_obstacles(active)
@@ -414,7 +417,7 @@ class CoverageCore:
             raise ValueError(
                 f"action {int(a[tuple(bad)])} of env {bad[0]} agent_{bad[1]} is outside 0..4"
             )
-        allowed = mask.reshape(-1)[5 * self._flat_agents + a.reshape(-1)].reshape(e, k)
+        allowed = mask.reshape(-1)[self._mask_at + a.reshape(-1)].reshape(e, k)
         if not all_running:
             allowed |= ~running[:, None]
         if not allowed.all():
@@ -491,9 +494,8 @@ class CoverageCore:
 
     def resolve_agent_moves(
         self, actions: np.ndarray, attempted: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Stage 2: simultaneous moves. Returns moved (E,k), collided (E,k) and the flat
-        indices (M,) into (E*k) of the agents that moved."""
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Stage 2: simultaneous moves. Returns moved (E,k) and collided (E,k)."""
         w = self.world
         cf = self._canvas.reshape(-1)
         pos = self._agent_byte  # (E,k)
@@ -513,7 +515,6 @@ class CoverageCore:
             np.put(fail, at, self._resolve_conflicts(*sub))
         moved = attempted & ~fail
         collided = attempted & fail
-        moved_idx = np.flatnonzero(moved)
         # whole-array writes (an agent that stays is cleared and written back): fewer calls
         # than gathering the movers first
         new = np.where(moved, tgt, pos)
@@ -522,7 +523,7 @@ class CoverageCore:
         pos[...] = new
         self._agent_plain[...] = np.where(moved, plain_tgt, self._agent_plain)
         w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
-        return moved, collided, moved_idx
+        return moved, collided
 
     def _clash_rows(self, on_agent: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Envs (D,) where an attempted agent targets an agent's cell (on_agent (E,k)) or two
@@ -590,27 +591,28 @@ class CoverageCore:
             fail |= new_fail
         return fail
 
-    def update_visits(self, moved: np.ndarray, moved_idx: np.ndarray) -> np.ndarray:
+    def update_visits(self, moved: np.ndarray) -> np.ndarray:
         """Stage 3: V_tot += 1 on entered cells. Returns the entered cell's V_tot after the
         visit (E,k) int32, 0 where the agent did not move (the `visit` of
         `rewards.outcome_code`: V_tot before the step + 1)."""
         w = self.world
-        visit = np.zeros(moved.shape, dtype=np.int32)
-        if moved_idx.size:
-            cells = self._agent_plain.reshape(-1)[moved_idx]  # entered plain cells
-            vf = w.visits.reshape(-1)
-            v = vf[cells]
-            v += 1
-            vf[cells] = v  # targets of successful moves are distinct
-            visit.reshape(-1)[moved_idx] = v
-            v8 = np.take(self._visits_u8, v)  # V_tot as the uint8 channels hold it
-            cf = self._canvas.reshape(-1)
-            cf[self._agent_byte.reshape(-1)[moved_idx] + (O.VISITS - O.OCC)] = v8
-            sf = self._state.reshape(-1)
-            s3 = cells + self._state_shift_visits[moved_idx]  # visits channel of the cell
-            sf[s3] = v8
-            sf[s3 + self._hw] = 1  # covered channel
-            w.covered += self._per_env_count(visit == 1)  # newly covered cells
+        # Whole-array reads and writes at every agent's cell (agents hold distinct cells):
+        # one that stayed adds 0 and writes back what is there, and its cell is covered.
+        # Cheaper than gathering the movers' indices first.
+        cells = self._agent_plain  # (E,k), after the moves
+        vf = w.visits.reshape(-1)
+        v = vf[cells]
+        v += moved
+        vf[cells] = v
+        v8 = np.take(self._visits_u8, v)  # V_tot as the uint8 channels hold it
+        self._canvas.reshape(-1)[self._agent_byte + (O.VISITS - O.OCC)] = v8
+        sf = self._state.reshape(-1)
+        s3 = cells + self._state_shift_visits  # visits channel of the cell
+        sf[s3] = v8
+        s3 += self._hw
+        sf[s3] = 1  # covered channel
+        visit = v * moved
+        w.covered += self._per_env_count(visit == 1)  # newly covered cells
         return visit
 
     def _per_env_count(self, flags: np.ndarray) -> np.ndarray:
