@@ -8,8 +8,9 @@ against a literal one-env reading, tests/env/test_invariants.py against recomput
 At E=1024 a NumPy call costs ~1 us of overhead plus ~0.3-1 ns per element, but 5-25 us when
 it broadcasts over a tiny last axis ((E,k,1) + (4,)) or mixes shapes, so the step keeps
 every operand full-shape and contiguous (constants are pre-tiled to (E,k)):
-- cells are flat indices into the padded canvas and the plain grid, so a move is one added
-  delta and every lookup one gather;
+- agents and obstacles are addressed by flat offsets into the canvas (one array for all
+  envs, padding shared between neighbouring rows and envs) and into the plain grid, so a
+  move is one added delta and every lookup one gather;
 - the obstacle walk is m^2 position compares (obstacle j's target must be off every obstacle
   as it stands when j moves); its random choices are drawn once per episode into a table;
 - the iterated move-failure rule runs only on envs where a target holds an agent or two
@@ -17,7 +18,9 @@ every operand full-shape and contiguous (constants are pre-tiled to (E,k)):
   into bytes;
 - the visit, static and covered channels of the global state are updated in place, the
   window crop is one gather from a strided view of the canvas, masks one byte per cell
-  through a 32-row table, the overlap penalty a table;
+  through a 32-row table;
+- the four reward terms and their sum are two lookups in a table over step outcomes, built
+  from the pure functions of `covermarl.env.rewards`;
 - a reset of every env at once (equal-length episodes) rebuilds the arrays in place: fresh
   megabytes cost page faults.
 """
@@ -160,8 +163,8 @@ class CoverageCore:
         self._no_obs: Observation | None = None
 
         # --- derived state and constants for the fast paths (not part of any interface) ---
-        # Cells are addressed by flat indices: "padded" = index into the canvas cells
-        # (E*Hp*Wp), "plain" = index into (E*H*W). A move is one added delta in each.
+        # Cells are addressed by flat indices: "padded" = index into the canvas cells,
+        # "plain" = index into (E*H*W). A move is one added delta in each.
         self._hw = h * w
         self._pad_base = (origin + np.arange(e, dtype=np.int64) * env_cells)[:, None]  # (E,1)
         self._plain_base = (np.arange(e, dtype=np.int64) * h * w)[:, None]  # (E,1)
@@ -666,7 +669,7 @@ class CoverageCore:
         w, cfg = self.world, self.config
         sel = slice(None) if rows is None else rows
         n_env, k = self._agent_byte[sel].shape
-        # the window centred on padded cell g starts at cell g - p*Wp - p (p = z // 2)
+        # the window starts p rows and p cells before the agent's cell (p = z // 2)
         etr = self._window_view()[self._agent_byte[sel] - self._window_shift]  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
         base = self._plain_base_k if rows is None else self._plain_base_k[rows]
