@@ -11,6 +11,9 @@ the same reset, so every repeat plays the same episodes) and the median repeat i
 with the slowest and fastest beside it: on a shared virtual machine the same loop varies by
 +-20% from one second to the next (other tenants share the caches), and a single run shows
 that noise, not the code.
+
+`--stages` adds one more pass with every stage of the step wrapped in a timer: microseconds
+per step in each (`stage_times`), to see where a step's time goes.
 """
 
 from __future__ import annotations
@@ -41,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="times the batched loop is run; the median is reported")  # fmt: skip
     parser.add_argument("--pz-steps", type=int, default=2000, help="timed PettingZoo steps")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--stages", action="store_true",
+                        help="also time each stage of the step, in one extra pass")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -75,6 +80,62 @@ def bench_core(
     runs.sort(key=lambda r: r["rate"])
     out: dict[str, Any] = dict(runs[len(runs) // 2])  # the median (upper median if even)
     out["rates"] = [r["rate"] for r in runs]
+    return out
+
+
+# `--stages`: report key -> the `CoverageCore` method it times, in the order `step` calls
+# them; the three observe_* keys split `observe` (its crop, its global-state copy, the rest)
+_STAGES = {
+    "check_actions": "_check_actions",
+    "move_dynamic_obstacles": "move_dynamic_obstacles",
+    "resolve_agent_moves": "resolve_agent_moves",
+    "update_visits": "update_visits",
+    "drain_battery": "drain_battery",
+    "near_dynamic_obstacles": "near_dynamic_obstacles",
+    "observe_windows": "_windows",
+    "observe_state_grid": "_state_grid",
+    "observe_rest": "observe",
+    "auto_resets": "_new_episodes",
+}
+_NESTED = ("observe_windows", "observe_state_grid")  # inside "observe_rest"'s method
+
+
+def stage_times(cfg: EnvConfig, num_envs: int, steps: int, seed: int) -> dict[str, float]:
+    """Microseconds per step spent in each stage of `CoverageCore.step` (`_STAGES`), over
+    `steps` steps after a warm-up, with each stage method wrapped in a timer (~0.2 us more
+    per call). "rest_of_step" is what no stage covers: the bookkeeping between stages, the
+    reward lookup, termination."""
+    core = CoverageCore(cfg, num_envs)
+    spent = dict.fromkeys(_STAGES, 0.0)
+
+    def timed(key: str, method: Any) -> Any:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[key] += time.perf_counter() - t0
+
+        return call
+
+    for key, name in _STAGES.items():  # instance attributes shadow the methods `step` calls
+        setattr(core, name, timed(key, getattr(core, name)))
+    obs = core.reset(seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        obs = core.step(random_allowed(obs.mask, rng)).obs
+    spent.update(dict.fromkeys(_STAGES, 0.0))
+    total = 0.0
+    for _ in range(steps):
+        actions = random_allowed(obs.mask, rng)
+        t0 = time.perf_counter()
+        obs = core.step(actions).obs
+        total += time.perf_counter() - t0
+    top = sum(v for k, v in spent.items() if k not in _NESTED)
+    spent["observe_rest"] -= sum(spent[k] for k in _NESTED)
+    out = {key: value / steps * 1e6 for key, value in spent.items()}
+    out["rest_of_step"] = (total - top) / steps * 1e6
+    out["step"] = total / steps * 1e6
     return out
 
 
@@ -147,6 +208,8 @@ def run(args: argparse.Namespace) -> int:
         "machine": platform.processor() or platform.machine(),
         "numpy": np.__version__,
     }
+    if args.stages:
+        out["stage_us_per_step"] = stage_times(cfg, args.num_envs, args.steps, args.seed)
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -160,4 +223,6 @@ def run(args: argparse.Namespace) -> int:
             f"  speedup      : {out['speedup']:8.1f}x wall, {out['cpu_speedup']:.1f}x CPU\n"
             f"  (1-min load average {out['load_average_1min']})"
         )
+        for name, us in out.get("stage_us_per_step", {}).items():
+            print(f"  {name:24s} {us:9.1f} us per step")
     return 0

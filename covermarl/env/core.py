@@ -669,8 +669,7 @@ class CoverageCore:
         w, cfg = self.world, self.config
         sel = slice(None) if rows is None else rows
         n_env, k = self._agent_byte[sel].shape
-        # the window starts p rows and p cells before the agent's cell (p = z // 2)
-        etr = self._window_view()[self._agent_byte[sel] - self._window_shift]  # (E,k,3,z,z)
+        etr = self._windows(sel)  # (E,k,3,z,z)
         plain = self._agent_plain[sel]
         base = self._plain_base_k if rows is None else self._plain_base_k[rows]
         pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)/(H-1, W-1)
@@ -706,6 +705,11 @@ class CoverageCore:
             state_vector=state_vector,
             first=self._first[sel].copy(),
         )
+
+    def _windows(self, sel: slice | np.ndarray) -> np.ndarray:
+        """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from `_window_view` (a
+        window starts p rows and p cells before the agent's cell, p = z // 2)."""
+        return self._window_view()[self._agent_byte[sel] - self._window_shift]
 
     def _window_view(self) -> np.ndarray:
         """(N,3,z,z) read-only strided view of the canvas: entry b is the window whose

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from covermarl.env import bench
+from covermarl.env.config import load_env_preset
 
 
 def test_bench_env_json(capsys: pytest.CaptureFixture[str]) -> None:
@@ -45,3 +46,26 @@ def test_random_allowed_actions_respect_the_mask() -> None:
     actions = bench.random_allowed(mask, rng)
     assert np.take_along_axis(mask, actions[..., None], axis=-1).all()
     assert len(np.unique(actions)) == 5  # every action does get drawn
+
+
+def test_stage_times_cover_the_step() -> None:
+    cfg = load_env_preset("paper-10x10").replace(n_agents=2, max_steps=6)
+    stages = bench.stage_times(cfg, num_envs=8, steps=14, seed=0)  # two auto-resets
+    parts = [v for k, v in stages.items() if k != "step"]
+    assert set(stages) >= {"observe_windows", "observe_state_grid", "auto_resets", "rest_of_step"}
+    assert all(v >= 0 for v in parts)
+    assert stages["auto_resets"] > 0
+    # the stages and the rest add up to the step (nested parts are not counted twice)
+    assert sum(parts) == pytest.approx(stages["step"], rel=1e-9)
+
+
+def test_bench_env_stages_flag(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    args = parser.parse_args(
+        ["--num-envs", "4", "--steps", "3", "--pz-steps", "3", "--repeats", "1", "--stages",
+         "--json"]
+    )  # fmt: skip
+    assert bench.run(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["stage_us_per_step"]["step"] > 0
