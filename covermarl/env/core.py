@@ -137,7 +137,7 @@ class CoverageCore:
         # VISITS), the padding shared between neighbours. A canvas row is W grid cells and p
         # padding cells, which are also the next row's left padding; an env is H rows and p
         # padding rows, which are also the next env's top padding. Each z x z window around
-        # a grid cell then lies on its env's cells and padding only (`_window_view`), in
+        # a grid cell then lies on its env's cells and padding only (`_windows`), in
         # 0.6x the cells of separately padded grids (10x10, z=9) and so in fewer cache lines.
         wq = w + p  # cells per canvas row
         env_cells = (h + p) * wq
@@ -211,7 +211,7 @@ class CoverageCore:
         # plain index + this = index of channel 1 (dynamic obstacles) in the state grid
         self._state_shift_dyn = np.repeat(self._state_shift, m, axis=1) + h * w  # (E,m)
         self._state_shift_agents = np.repeat(self._state_shift, k, axis=1)  # (E,k)
-        # per agent (E*k,): plain index + this = its cell in the visits channel (3)
+        # per agent (E,k): plain index + this = its cell in the visits channel (3)
         self._state_shift_visits = self._state_shift_agents + 3 * h * w  # (E,k)
         # splitmix64 of the step and obstacle counters of the walk hash (`dynamic_choices`)
         self._step_hash = hrng.splitmix64(np.arange(config.max_steps + 1, dtype=np.uint64))
@@ -223,8 +223,16 @@ class CoverageCore:
         self._walk_at = np.arange(e * m, dtype=np.intp).reshape(e, m)  # e*m + j
         self._walk_cur = self._walk_at.copy()  # (E,m) this step's entries: t*E*m + e*m + j
         self._derived_for: World | None = None  # the World the derived arrays describe
-        self._view: np.ndarray = np.empty((0, 3, config.window, config.window), np.uint8)
-        self._view_of: np.ndarray | None = None  # the canvas `_view` looks into
+        # (N,3,z,z) read-only strided view of the canvas: entry b is the window whose
+        # top-left cell starts at canvas byte b (only every third entry, a cell's OCC byte,
+        # is ever read)
+        z, n_windows = config.window, len(self._canvas) - (config.window - 1) * (wq + 1)
+        self._view = as_strided(
+            self._canvas.reshape(-1),
+            shape=(3 * n_windows - 2, 3, z, z),
+            strides=(1, 1, 3 * wq, 3),
+            writeable=False,
+        )
         self._window_shift = 3 * (p * wq + p) + O.OCC  # agent byte - this = window start
         # normalised (row, col) of each plain cell as one complex64 (two float32s)
         rows_f = np.arange(h, dtype=np.float32)[:, None] / self._scale[0]
@@ -289,11 +297,15 @@ class CoverageCore:
         w, wq = self.world, self._row_cells
         sel = slice(None) if idx is None else idx
         ap, dp = w.agent_pos[sel], w.dyn_pos[sel]
+        self._state[sel, 2] = w.static[sel]
+        self._state[sel, 3] = np.minimum(w.visits[sel], 255)
+        self._state[sel, 4] = w.visits[sel] > 0
+        self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
         # the canvas cells, in place when every env is rebuilt: fresh megabytes cost page faults
         c = self._grid if idx is None else np.empty((len(ap), *self._grid.shape[1:]), np.uint8)
         c[..., O.OCC] = 0
         c[..., O.STATIC] = w.static[sel]
-        np.minimum(w.visits[sel], 255, out=c[..., O.VISITS], casting="unsafe")
+        c[..., O.VISITS] = self._state[sel, 3]
         d = np.arange(len(ap))[:, None]
         c[d, ap[..., 0], ap[..., 1], O.OCC] = O.AGENT
         c[d, dp[..., 0], dp[..., 1], O.OCC] = O.DYNAMIC
@@ -303,10 +315,6 @@ class CoverageCore:
         self._agent_plain[sel] = self._plain_base[sel] + ap[..., 0] * self.width + ap[..., 1]
         self._dyn_byte[sel] = 3 * (self._pad_base[sel] + dp[..., 0] * wq + dp[..., 1]) + O.OCC
         self._dyn_plain[sel] = self._plain_base[sel] + dp[..., 0] * self.width + dp[..., 1]
-        self._state[sel, 2] = w.static[sel]
-        self._state[sel, 3] = np.minimum(w.visits[sel], 255)
-        self._state[sel, 4] = w.visits[sel] > 0
-        self._state[sel, :2] = 0  # agents and obstacles are written into each copy only
         code = O.move_codes(w.static[sel])  # (D,H,W)
         if self._walk.size:
             table = self._walk_table(self._dyn_keys[sel])  # (D, (T+1)*m)
@@ -707,24 +715,9 @@ class CoverageCore:
         )
 
     def _windows(self, sel: slice | np.ndarray) -> np.ndarray:
-        """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from `_window_view` (a
-        window starts p rows and p cells before the agent's cell, p = z // 2)."""
-        return self._window_view()[self._agent_byte[sel] - self._window_shift]
-
-    def _window_view(self) -> np.ndarray:
-        """(N,3,z,z) read-only strided view of the canvas: entry b is the window whose
-        top-left cell starts at canvas byte b (rebuilt when the canvas array was replaced)."""
-        if self._view_of is not self._canvas:
-            c, z, wq = self._canvas, self.window, self._row_cells
-            n = len(c) - (z - 1) * (wq + 1)  # windows inside the buffer
-            self._view = as_strided(  # only every third entry (a cell start) is ever read
-                c.reshape(-1),
-                shape=(3 * n - 2, 3, z, z),
-                strides=(1, 1, 3 * wq, 3),
-                writeable=False,
-            )
-            self._view_of = c
-        return self._view
+        """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from the strided view of
+        the canvas (a window starts p rows and p cells before the agent's cell, p = z // 2)."""
+        return self._view[self._agent_byte[sel] - self._window_shift]
 
     def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
         """(E,5,H,W) uint8 global state (of all envs or of `rows`): a copy of the kept grid,

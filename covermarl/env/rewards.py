@@ -38,14 +38,6 @@ def overlap_penalty(v: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     )
 
 
-def overlap_table(size: int, cfg: EnvConfig) -> np.ndarray:
-    """(size,) float32 lookup: entry V = R_overlap of entering a cell visited V times
-    (entry 0 = 0, no overlap)."""
-    table = overlap_penalty(np.arange(size), cfg)
-    table[0] = 0.0
-    return table
-
-
 def overlap_reward(
     moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
 ) -> np.ndarray:
