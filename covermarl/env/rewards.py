@@ -1,8 +1,9 @@
 """Reward terms of paper section 5.1 as pure functions of arrays.
 
-Each term maps what happened this step to an (E, k) float32 array (written into `out` when
-given); none reads or writes env state. `V_prev` is V_tot of the entered cell read *before*
-this step's visits are added.
+Each term maps what happened this step to an (E, k) float32 array; none reads or writes env
+state. `V_prev` is V_tot of the entered cell read *before*
+this step's visits are added. `outcome_table` evaluates all four on every possible outcome of
+an agent's step; the core reads its rewards from that table.
 """
 
 from __future__ import annotations
@@ -12,22 +13,13 @@ import numpy as np
 from covermarl.env.config import EnvConfig
 
 
-def _result(values: np.ndarray, out: np.ndarray | None) -> np.ndarray:
-    if out is None:
-        return values.astype(np.float32)
-    out[...] = values
-    return out
-
-
-def cover_reward(
-    moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
-) -> np.ndarray:
+def cover_reward(moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """R_cover = +reward_cover for a successful move into a cell with V_tot = 0.
 
     moved (E,k) bool, v_prev (E,k) int -> (E,k) float32.
     """
     gain = np.float32(cfg.reward_cover)
-    return _result(np.where(moved & (v_prev == 0), gain, np.float32(0.0)), out)
+    return np.where(moved & (v_prev == 0), gain, np.float32(0.0))
 
 
 def overlap_penalty(v: np.ndarray, cfg: EnvConfig) -> np.ndarray:
@@ -38,31 +30,25 @@ def overlap_penalty(v: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     )
 
 
-def overlap_reward(
-    moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
-) -> np.ndarray:
+def overlap_reward(moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """R_overlap = -min(0.5 V_tot^1.5, 5) for a successful move into a covered cell."""
     pen = overlap_penalty(v_prev, cfg)
-    return _result(np.where(moved & (v_prev >= 1), pen, np.float32(0.0)), out)
+    return np.where(moved & (v_prev >= 1), pen, np.float32(0.0))
 
 
-def energy_reward(
-    attempted: np.ndarray, active: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
-) -> np.ndarray:
+def energy_reward(attempted: np.ndarray, active: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """R_energy = -(lambda1 d + lambda2 theta) for a move attempt (d = 1, theta = 0), else
     -lambda3 for NoOp; 0 for agents no longer active (battery empty before the step)."""
     move_cost = np.float32(-(cfg.lambda1 * 1.0 + cfg.lambda2 * 0.0))
     idle = np.where(active, np.float32(-cfg.lambda3), np.float32(0.0))
-    return _result(np.where(attempted, move_cost, idle), out)  # attempted implies active
+    return np.where(attempted, move_cost, idle)  # attempted implies active
 
 
-def collision_reward(
-    collided: np.ndarray, near: np.ndarray, cfg: EnvConfig, out: np.ndarray | None = None
-) -> np.ndarray:
+def collision_reward(collided: np.ndarray, near: np.ndarray, cfg: EnvConfig) -> np.ndarray:
     """R_collision = -10 if the move failed on an occupied target, else -1 if a dynamic
     obstacle in the window is within d_margin (Manhattan) after the move, else 0."""
     close = np.where(near, np.float32(-cfg.proximity_penalty), np.float32(0.0))
-    return _result(np.where(collided, np.float32(-cfg.collision_penalty), close), out)
+    return np.where(collided, np.float32(-cfg.collision_penalty), close)
 
 
 # --- all terms as one table over step outcomes ----------------------------------------------
@@ -78,11 +64,9 @@ CONTACT_STATES = 3
 _ROW = ENERGY_STATES * CONTACT_STATES
 
 
-def outcome_code(
-    visit: np.ndarray, energy: np.ndarray, contact: np.ndarray, out: np.ndarray | None = None
-) -> np.ndarray:
+def outcome_code(visit: np.ndarray, energy: np.ndarray, contact: np.ndarray) -> np.ndarray:
     """Row of `outcome_table` per agent: visit, energy, contact (E,k) ints -> (E,k) int."""
-    code = np.multiply(visit, _ROW, out=out)
+    code = visit * _ROW
     code += energy * CONTACT_STATES
     code += contact
     return code
