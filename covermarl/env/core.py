@@ -202,7 +202,6 @@ class CoverageCore:
         self._drain_lut = np.array([0.0, config.idle_drain, config.lambda1 * 1.0], np.float32)
         self._state = np.zeros((e, 5, h, w), dtype=np.uint8)  # channels 2-4 kept up to date
         self._mask_at = 5 * np.arange(e * k)  # + action = entry in the flat (E*k*5) mask
-        self._agent_index = np.arange(k)  # (k,)
         self._agent_byte = np.zeros((e, k), dtype=np.int64)
         self._ones = np.ones((e, k), dtype=np.float32)
         self._agent_plain = np.zeros((e, k), dtype=np.int64)
@@ -221,7 +220,9 @@ class CoverageCore:
         # reads one contiguous slice when the envs' clocks agree
         self._walk = np.zeros((config.max_steps + 1, e, m), dtype=np.int8)
         self._walk_at = np.arange(e * m, dtype=np.intp).reshape(e, m)  # e*m + j
-        self._walk_cur = self._walk_at.copy()  # (E,m) this step's entries: t*E*m + e*m + j
+        # (E,m) this step's entries, t*E*m + e*m + j: advanced by every step, set from t
+        # (clamped to max_steps, where a frozen env's clock may stand) by `_set_walk_cursor`
+        self._walk_cur = self._walk_at.copy()
         self._derived_for: World | None = None  # the World the derived arrays describe
         # (N,3,z,z) read-only strided view of the canvas: entry b is the window whose
         # top-left cell starts at canvas byte b (only every third entry, a cell's OCC byte,
@@ -448,12 +449,7 @@ class CoverageCore:
         m = w.dyn_pos.shape[1]
         if m == 0:
             return
-        if all_running:
-            at = self._walk_cur
-        else:  # a frozen env's clock may stand at max_steps, where the table ends
-            t = np.minimum(w.t, self.config.max_steps)
-            at = self._walk_at + np.repeat(t * self._walk_at.size, m).reshape(-1, m)
-        choice = self._walk.reshape(-1)[at]  # (E,m) in 0..4, 4 = stay
+        choice = self._walk.reshape(-1)[self._walk_cur]  # (E,m) in 0..4, 4 = stay
         old = self._dyn_byte  # (E,m)
         new = old + np.take(self._delta_byte, choice)
         cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
@@ -520,10 +516,7 @@ class CoverageCore:
         slots = np.where(attempted, plain_tgt, self._own_slot)  # the others: a private slot
         rows = self._clash_rows(attempted & (occ == O.AGENT), slots)
         if rows.size:
-            # `take` copies whole (k,) rows; fancy indexing iterates a sub-array per row
-            sub = [np.take(x, rows, axis=0) for x in (tgt, pos, attempted, fail)]
-            at = (rows * self.n_agents)[:, None] + self._agent_index  # (D,k) flat agents
-            np.put(fail, at, self._resolve_conflicts(*sub))
+            fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
         moved = attempted & ~fail
         collided = attempted & fail
         # whole-array writes (an agent that stays is cleared and written back): fewer calls

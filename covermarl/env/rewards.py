@@ -1,9 +1,9 @@
 """Reward terms of paper section 5.1 as pure functions of arrays.
 
 Each term maps what happened this step to an (E, k) float32 array; none reads or writes env
-state. `V_prev` is V_tot of the entered cell read *before*
-this step's visits are added. `outcome_table` evaluates all four on every possible outcome of
-an agent's step; the core reads its rewards from that table.
+state. `V_prev` is V_tot of the entered cell read *before* this step's visits are added.
+`outcome_table` evaluates all four on every possible outcome of an agent's step; the core
+reads its rewards from that table.
 """
 
 from __future__ import annotations
