@@ -47,10 +47,10 @@ from torch import nn
 
 from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_argmax
 from covermarl.env.types import Observation, World
-from covermarl.experiment.config import AlgoConfig, CuriosityConfig, ModelConfig
 from covermarl.exploration.curiosity import CuriosityModule
 from covermarl.models import ActorNet, CriticNet, build_actor, build_critic
 from covermarl.models.mlp import Hidden
+from covermarl.training.config import AlgoConfig, CuriosityConfig, ModelConfig
 
 __all__ = ["MADDPG", "Batch", "Dims", "LearnedPolicy", "NonFiniteLossError"]
 

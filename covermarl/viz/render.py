@@ -175,9 +175,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """`covermarl render`: animate the first held-out episode of seed S."""
-    from covermarl.experiment.evaluate import load_env_config
-    from covermarl.experiment.policies import PolicySpecError, resolve_policy
-    from covermarl.experiment.seeds import eval_seeds
+    from covermarl.cli.policies import PolicySpecError, resolve_policy
+    from covermarl.evaluation.evaluate import load_env_config
+    from covermarl.evaluation.seeds import eval_seeds
 
     try:
         env_config = load_env_config(args.config, args.preset)

@@ -11,7 +11,7 @@ import torch
 from covermarl.algos.maddpg import MADDPG, Batch, Dims, NonFiniteLossError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
-from covermarl.experiment.config import AlgoConfig, CuriosityConfig, ModelConfig
+from covermarl.training.config import AlgoConfig, CuriosityConfig, ModelConfig
 
 torch.set_num_threads(1)
 

@@ -163,7 +163,7 @@ def test_state_dict_continues_the_episode_stream() -> None:
     got = trace(fresh, 25, seed=1)
     assert all(np.array_equal(a, b) for a, b in zip(expected, got, strict=True))
     # the same core rewound from outside, attribute by attribute, as a checkpoint loader
-    # that predates state_dict does (covermarl.experiment.collector): arrays derived from
+    # that predates state_dict does (covermarl.training.collector): arrays derived from
     # the world are rebuilt because the World object changed
     for name in core._SNAPSHOT:
         value = snapshot[name]

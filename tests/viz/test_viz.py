@@ -10,11 +10,11 @@ import pytest
 import yaml
 
 from covermarl.cli import main
+from covermarl.cli import policies as P
 from covermarl.config_io import to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
-from covermarl.experiment import policies as P
-from covermarl.experiment.evaluate import evaluate_policy
+from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.viz import palette, plots, render
 
 LAYOUT = (".....", ".#...", ".....", "...#.")

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from covermarl.env.types import REWARD_TERMS
-from covermarl.experiment.stats import mean_ci, mean_ci_columns
+from covermarl.evaluation.stats import mean_ci, mean_ci_columns
 
 THRESHOLDS = (90, 95, 100)
 """Coverage levels (%) whose makespan is reported as `steps_to_<X>`."""

@@ -227,7 +227,7 @@ class EvalConfig:
     episodes: int = 100
     """Episodes of the final evaluation of `best.pt`."""
     seed: int = 0
-    """Base seed of the held-out stream (`covermarl.experiment.seeds.eval_seeds`)."""
+    """Base seed of the held-out stream (`covermarl.evaluation.seeds.eval_seeds`)."""
 
     def __post_init__(self) -> None:
         _check(self.episodes >= 1, f"eval.episodes must be >= 1, got {self.episodes}")

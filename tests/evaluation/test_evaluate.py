@@ -14,17 +14,17 @@ import pytest
 import yaml
 
 from covermarl.cli import main
+from covermarl.cli import policies as P
 from covermarl.config_io import to_dict
 from covermarl.env.config import EnvConfig
-from covermarl.experiment import policies as P
-from covermarl.experiment.evaluate import (
+from covermarl.evaluation.evaluate import (
     ReportSchemaError,
     evaluate_policy,
     load_env_config,
     reports_of,
     validate_report,
 )
-from covermarl.experiment.seeds import eval_seeds, train_seeds
+from covermarl.evaluation.seeds import eval_seeds, train_seeds
 
 LAYOUT = ("....", ".#..", "....", "..#.")  # 14 free cells
 TINY = EnvConfig(layout=LAYOUT, n_agents=2, n_dynamic_obstacles=1, max_steps=12, window=3)
@@ -213,9 +213,9 @@ def test_resolve_policy_checks_checkpoint_compatibility(tmp_path, monkeypatch):
         assert str(path) == str(ckpt) and device == "cpu"
         return RandomPolicy(), trained["cfg"]
 
-    fake = types.ModuleType("covermarl.experiment.checkpoint")
+    fake = types.ModuleType("covermarl.training.checkpoint")
     fake.load_policy = load_policy  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "covermarl.experiment.checkpoint", fake)
+    monkeypatch.setitem(sys.modules, "covermarl.training.checkpoint", fake)
     with pytest.raises(P.IncompatiblePolicyError, match="window"):
         P.resolve_policy(str(ckpt), TINY)
     trained["cfg"] = TINY.replace(max_steps=30)  # horizon may differ
@@ -264,7 +264,7 @@ def test_report_matches_the_documented_json_schema():
 
 
 def test_markdown_table_has_one_row_per_policy_with_intervals():
-    from covermarl.experiment.evaluate import format_markdown
+    from covermarl.evaluation.evaluate import format_markdown
 
     a = evaluate_policy(RandomPolicy(), TINY, episodes=4, policy_name="a")
     b = evaluate_policy(SweepPolicy(), TINY, episodes=4, policy_name="b")

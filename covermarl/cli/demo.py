@@ -36,11 +36,11 @@ def demo(
     A folder that already holds a finished demo run is trained further only if `episodes`
     exceeds what it has; otherwise it is evaluated again (so the command is re-runnable).
     """
-    from covermarl.experiment.checkpoint import load_policy, read_checkpoint
-    from covermarl.experiment.config import load_experiment_config
-    from covermarl.experiment.evaluate import evaluate_policy
-    from covermarl.experiment.train import plot_training_curves, train
+    from covermarl.evaluation.evaluate import evaluate_policy
     from covermarl.planners import make_planner
+    from covermarl.training.checkpoint import load_policy, read_checkpoint
+    from covermarl.training.config import load_experiment_config
+    from covermarl.training.off_policy import plot_training_curves, train
     from covermarl.viz.plots import coverage_curves, curve_arrays, visitation_heatmap
     from covermarl.viz.render import render_episode_gif
 
@@ -77,7 +77,7 @@ def demo(
         np.asarray(vis["mean"]), np.asarray(vis["static_fraction"]), out / "heatmap.png",
         title="learned policy: mean visits per cell",
     )  # fmt: skip
-    from covermarl.experiment.seeds import eval_seeds
+    from covermarl.evaluation.seeds import eval_seeds
 
     learned.reset()
     pictures["gif"] = render_episode_gif(

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from covermarl.experiment.aggregate import (
+from covermarl.runs.aggregate import (
     aggregate_records,
     format_stat,
     seed_metrics,

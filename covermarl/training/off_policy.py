@@ -40,7 +40,8 @@ from covermarl.buffers import (
 )
 from covermarl.env.core import CoverageCore
 from covermarl.env.types import Observation
-from covermarl.experiment.checkpoint import (
+from covermarl.evaluation.seeds import train_seeds
+from covermarl.training.checkpoint import (
     CheckpointError,
     build_learner,
     config_differences,
@@ -48,22 +49,21 @@ from covermarl.experiment.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from covermarl.experiment.collector import Collector, storage_specs
-from covermarl.experiment.config import (
+from covermarl.training.collector import Collector, storage_specs
+from covermarl.training.config import (
     ConfigError,
     ExperimentConfig,
     load_experiment_config,
     save_experiment_config,
 )
-from covermarl.experiment.logger import MetricsLogger, read_csv
-from covermarl.experiment.seeds import train_seeds
+from covermarl.training.logger import MetricsLogger, read_csv
 
 __all__ = ["NonFiniteLossError", "Trainer", "add_arguments", "run", "train"]
 
 
 def _evaluate(policy: Any, config: ExperimentConfig, episodes: int) -> dict[str, Any]:
     """Held-out greedy evaluation through the evaluation harness (odd seed stream)."""
-    from covermarl.experiment.evaluate import evaluate_policy
+    from covermarl.evaluation.evaluate import evaluate_policy
 
     result: dict[str, Any] = evaluate_policy(
         policy, config.env, episodes, seed=config.eval.seed, progress=False, policy_name=policy.name
@@ -312,7 +312,7 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def payload(self, with_replay: bool) -> dict[str, Any]:
-        """Everything to continue the run (see `covermarl.experiment.checkpoint`)."""
+        """Everything to continue the run (see `covermarl.training.checkpoint`)."""
         hidden = None if self.hidden is None else (self.hidden[0].cpu(), self.hidden[1].cpu())
         return {
             "config": self.config.to_dict(),
@@ -597,7 +597,7 @@ def train(
     plot_training_curves(run_dir)
     final = None
     if final_eval:
-        from covermarl.experiment.checkpoint import load_policy
+        from covermarl.training.checkpoint import load_policy
 
         best = run_dir / "best.pt"
         policy = load_policy(best)[0] if best.exists() else trainer.learner.policy(greedy=True)

@@ -26,8 +26,8 @@ import numpy as np
 from covermarl.config_io import ConfigError, load_yaml, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
-from covermarl.experiment import metrics as M
-from covermarl.experiment.seeds import eval_seeds
+from covermarl.evaluation import metrics as M
+from covermarl.evaluation.seeds import eval_seeds
 from covermarl.policy import Policy
 
 SCHEMA_VERSION = 1
@@ -477,7 +477,7 @@ def write_plots(reports: Sequence[dict[str, Any]], out_dir: str | Path) -> list[
 
 def run(args: argparse.Namespace) -> int:
     """`covermarl evaluate`: evaluate each `--policy` on the same held-out episodes."""
-    from covermarl.experiment.policies import PolicySpecError, resolve_policy
+    from covermarl.cli.policies import PolicySpecError, resolve_policy
 
     try:
         env_config = load_env_config(args.config, args.preset)

@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.experiment.config import ExperimentConfig, load_experiment_config
+from covermarl.training.config import ExperimentConfig, load_experiment_config
 
 __all__ = ["add_arguments", "bench_train", "run"]
 
 
 def _bench_variant(config: ExperimentConfig, updates: int, steps: int) -> dict[str, float]:
-    from covermarl.experiment.train import Trainer
+    from covermarl.training.off_policy import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
         tr = Trainer(config, tmp, progress=False, tensorboard=False)

@@ -30,7 +30,7 @@ import torch
 
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
-from covermarl.experiment.config import ConfigError, ExperimentConfig
+from covermarl.training.config import ConfigError, ExperimentConfig
 
 __all__ = [
     "CHECKPOINT_FORMAT",

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from covermarl.config_io import ConfigError, configs_dir, load_yaml
-from covermarl.experiment.config import (
+from covermarl.training.config import (
     AlgoConfig,
     ExperimentConfig,
     ReplayConfig,

@@ -5,7 +5,7 @@ A trial's result is a JSON object whose `summary` maps metric names to `{"mean":
 `wall_s`) count as metrics too. Per config, each seed contributes one value per metric (its
 held-out mean), and the table reports the mean over seeds with the interval
 mean ± t_{0.975, n-1} · s / sqrt(n) (s: sample standard deviation, ddof = 1; see
-`covermarl.experiment.stats`). One seed gives no interval (empty cells, `null` in JSON). A metric
+`covermarl.evaluation.stats`). One seed gives no interval (empty cells, `null` in JSON). A metric
 a seed could not measure (a censored makespan reported as `null`) is left out for that seed, so
 each metric carries its own n.
 
@@ -21,7 +21,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from covermarl.experiment.stats import CONFIDENCE, mean_ci
+from covermarl.evaluation.stats import CONFIDENCE, mean_ci
 
 KEY_METRICS: tuple[str, ...] = (
     "coverage_pct",

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from covermarl.experiment import sweep as sweep_mod
-from covermarl.experiment.sweep import (
+from covermarl.runs import sweep as sweep_mod
+from covermarl.runs.sweep import (
     SweepError,
     make_trials,
     parse_seeds,
@@ -223,8 +223,8 @@ def _tiny_real_configs(tmp_path: Path) -> list[str]:
 def test_local_sweep_with_real_training(tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
-    from covermarl.experiment.config import load_experiment_config
-    from covermarl.experiment.train import train
+    from covermarl.training.config import load_experiment_config
+    from covermarl.training.off_policy import train
 
     cfgs = _tiny_real_configs(tmp_path)
     out = tmp_path / "sweep"

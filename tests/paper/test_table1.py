@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from covermarl.experiment.reproduce import (
+from covermarl.paper.table1 import (
     PAPER,
     PLANNERS,
     SETTINGS,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from covermarl.experiment.config import ExperimentConfig
+from covermarl.training.config import ExperimentConfig
 
 
 def tiny_config(**sections: dict[str, Any]) -> ExperimentConfig:

@@ -10,17 +10,17 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from experiment_helpers import tiny_config
+from training_helpers import tiny_config
 
 from covermarl.cli import main
-from covermarl.experiment.config import ExperimentConfig
-from covermarl.experiment.train import Trainer, train
+from covermarl.training.config import ExperimentConfig
+from covermarl.training.off_policy import Trainer, train
 
 torch.set_num_threads(1)
 
 
 def tiny(**sections: dict[str, Any]) -> ExperimentConfig:
-    """The shared tiny config (see experiment_helpers)."""
+    """The shared tiny config (see training_helpers)."""
     return tiny_config(**sections)
 
 

@@ -14,10 +14,10 @@ from typing import Any
 import pytest
 import torch
 
-from covermarl.experiment.config import ExperimentConfig
-from covermarl.experiment.evaluate import evaluate_policy
-from covermarl.experiment.train import train
+from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.planners import make_planner
+from covermarl.training.config import ExperimentConfig
+from covermarl.training.off_policy import train
 
 torch.set_num_threads(1)
 MARGIN = 15.0  # percentage points above random

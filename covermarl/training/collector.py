@@ -81,7 +81,7 @@ class Collector:
     Args:
         core: the batched env (already constructed; `reset` is called here with `seeds`).
         storage: replay storage built from `storage_specs(core)`.
-        seeds: E training env seeds (`covermarl.experiment.seeds.train_seeds`).
+        seeds: E training env seeds (`covermarl.evaluation.seeds.train_seeds`).
     """
 
     def __init__(self, core: CoverageCore, storage: Storage, seeds: list[int]) -> None:

@@ -6,7 +6,7 @@ Every (config, seed) pair is one independent trial with its own run folder
     trial_fn(config_path: str, seed: int, run_dir: str, overrides: tuple[str, ...]) -> dict
 
 returning a JSON object; the default, `train_trial`, trains the config with `train.seed = seed`
-and returns the summary of its final held-out evaluation (see `covermarl.experiment.aggregate`
+and returns the summary of its final held-out evaluation (see `covermarl.runs.aggregate`
 for what the aggregation reads).
 
 Engines (existing ones, no scheduler of our own):
@@ -42,9 +42,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from covermarl.experiment.aggregate import AggregateRow, aggregate_records, rows_to_json
-from covermarl.experiment.aggregate import to_csv as aggregate_csv
-from covermarl.experiment.aggregate import to_markdown as aggregate_markdown
+from covermarl.runs.aggregate import AggregateRow, aggregate_records, rows_to_json
+from covermarl.runs.aggregate import to_csv as aggregate_csv
+from covermarl.runs.aggregate import to_markdown as aggregate_markdown
 
 TrialFn = Callable[[str, int, str, tuple[str, ...]], Mapping[str, Any]]
 """(config_path, seed, run_dir, overrides) -> JSON-serialisable result object."""
@@ -400,8 +400,8 @@ def train_trial(
     of training's final held-out evaluation (`eval` section of the config; without the
     per-step coverage curve), empty when `final_eval` is False.
     """
-    from covermarl.experiment.config import load_experiment_config
-    from covermarl.experiment.train import train
+    from covermarl.training.config import load_experiment_config
+    from covermarl.training.off_policy import train
 
     config = load_experiment_config(config_path, [*overrides, f"train.seed={seed}"])
     resume = last_checkpoint(run_dir) is not None

@@ -1,7 +1,7 @@
 """Turn a `--policy` spec (planner name or checkpoint path) into a `Policy`.
 
 Planner names go to `covermarl.planners.make_planner`; anything else must be an existing
-checkpoint file or run folder, loaded by `covermarl.experiment.checkpoint.load_policy`. Both
+checkpoint file or run folder, loaded by `covermarl.training.checkpoint.load_policy`. Both
 are imported lazily, so evaluating a planner never loads torch.
 """
 
@@ -69,7 +69,7 @@ def resolve_policy(
             f"file or run folder"
         )
     # imported here: the checkpoint module loads torch
-    checkpoint = importlib.import_module("covermarl.experiment.checkpoint")
+    checkpoint = importlib.import_module("covermarl.training.checkpoint")
     unreadable = getattr(checkpoint, "CheckpointError", ())  # its error type, when defined
     try:
         policy, trained = checkpoint.load_policy(path, device=device, greedy=not sample)

@@ -13,19 +13,19 @@ from typing import Any
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": (
-        "covermarl.experiment.demo",
+        "covermarl.cli.demo",
         "the main job on its defaults: train, evaluate, pictures",
     ),
-    "train": ("covermarl.experiment.train", "train a learner from a YAML config"),
-    "evaluate": ("covermarl.experiment.evaluate", "held-out evaluation of a policy"),
+    "train": ("covermarl.training.off_policy", "train a learner from a YAML config"),
+    "evaluate": ("covermarl.evaluation.evaluate", "held-out evaluation of a policy"),
     "render": ("covermarl.viz.render", "write an episode animation (GIF)"),
-    "sweep": ("covermarl.experiment.sweep", "run (config x seed) trials locally or on Ray"),
-    "reproduce": ("covermarl.experiment.reproduce", "reproduce the paper's Table 1"),
+    "sweep": ("covermarl.runs.sweep", "run (config x seed) trials locally or on Ray"),
+    "reproduce": ("covermarl.paper.table1", "reproduce the paper's Table 1"),
 }
 BENCHES: dict[str, tuple[str, str]] = {
     "env": ("covermarl.env.bench", "agent-steps/s of the batched core vs the PettingZoo loop"),
     "replay": ("covermarl.buffers.bench", "sum-tree sample/update microseconds"),
-    "train": ("covermarl.experiment.bench_train", "env steps/s and updates/s of training"),
+    "train": ("covermarl.training.bench", "env steps/s and updates/s of training"),
 }
 
 
@@ -73,7 +73,3 @@ def main(argv: list[str] | None = None) -> int:
     parser, mod = _load(module, prog, desc)
     args = parser.parse_args(rest)
     return int(mod.run(args) or 0)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

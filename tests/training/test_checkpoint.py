@@ -8,13 +8,13 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from experiment_helpers import tiny_config
+from training_helpers import tiny_config
 
 from covermarl.algos.maddpg import MADDPG, NonFiniteLossError
 from covermarl.env.core import CoverageCore
-from covermarl.experiment.checkpoint import CheckpointError, load_policy, read_checkpoint
-from covermarl.experiment.config import ExperimentConfig
-from covermarl.experiment.train import Trainer, train
+from covermarl.training.checkpoint import CheckpointError, load_policy, read_checkpoint
+from covermarl.training.config import ExperimentConfig
+from covermarl.training.off_policy import Trainer, train
 
 torch.set_num_threads(1)
 

@@ -45,8 +45,8 @@ import numpy as np
 
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
-from covermarl.experiment.aggregate import Stat, format_stat, stat_of
-from covermarl.experiment.sweep import (
+from covermarl.runs.aggregate import Stat, format_stat, stat_of
+from covermarl.runs.sweep import (
     ENGINES,
     SweepError,
     SweepResult,
@@ -142,7 +142,7 @@ def table1_configs(
     those settings (default: all four), ablations included. Raises `ReproduceError` naming any
     missing Table 1 config or unknown setting.
     """
-    from covermarl.experiment.config import load_experiment_config
+    from covermarl.training.config import load_experiment_config
 
     keep = list(SETTINGS) if settings is None else list(settings)
     unknown = sorted(set(keep) - set(SETTINGS))
@@ -234,8 +234,8 @@ def reproduce_trial(
     (so the sweep aggregates held-out metrics of the shared maps, not the config's own final
     evaluation); `summary_sampled` is the sampled one's.
     """
-    from covermarl.experiment.checkpoint import load_policy
-    from covermarl.experiment.evaluate import evaluate_policy
+    from covermarl.evaluation.evaluate import evaluate_policy
+    from covermarl.training.checkpoint import load_policy
 
     t0 = time.perf_counter()
     result = train_trial(config_path, seed, run_dir, overrides, final_eval=False)
@@ -272,7 +272,7 @@ def planner_trial(
     `config_path` is a planner file `{"planner": name, "env": {...}}` (see
     `write_planner_files`); the planner is seeded with `seed`.
     """
-    from covermarl.experiment.evaluate import evaluate_policy
+    from covermarl.evaluation.evaluate import evaluate_policy
     from covermarl.planners import make_planner
 
     if overrides:
@@ -404,7 +404,7 @@ def coverage_curve(
     episodes: Sequence[Mapping[str, Any]],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(mean, low, high) coverage % per step over pooled episodes, each (T+1,)."""
-    from covermarl.experiment.stats import mean_ci_columns
+    from covermarl.evaluation.stats import mean_ci_columns
 
     curves = np.asarray([ep["coverage_curve"] for ep in episodes], dtype=np.float64)
     return mean_ci_columns(curves)

@@ -11,8 +11,8 @@ import pytest
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.env.types import ACTION_DELTAS
-from covermarl.experiment import metrics as M
-from covermarl.experiment.stats import mean_ci, mean_ci_columns, t_halfwidth
+from covermarl.evaluation import metrics as M
+from covermarl.evaluation.stats import mean_ci, mean_ci_columns, t_halfwidth
 
 
 def make_traj(covered, moved, free=10, k=2, max_steps=8, terms=None, terminated=False):

@@ -10,8 +10,8 @@ import torch
 import yaml
 
 from covermarl.cli import main
-from covermarl.experiment.bench_train import bench_train
-from covermarl.experiment.config import ExperimentConfig
+from covermarl.training.bench import bench_train
+from covermarl.training.config import ExperimentConfig
 
 torch.set_num_threads(1)
 

@@ -1,0 +1,1 @@
+"""covermarl.evaluation: held-out evaluation, episode metrics, confidence intervals, seeds."""

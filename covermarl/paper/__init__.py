@@ -1,0 +1,1 @@
+"""covermarl.paper: the paper's Table 1 and its figures."""

@@ -1,0 +1,1 @@
+"""covermarl.training: the training loops, collector, checkpoints and metrics logger."""
