@@ -24,6 +24,12 @@ class ConfigError(ValueError):
 T = TypeVar("T")
 
 
+def check(cond: bool, msg: str) -> None:
+    """Raise `ConfigError(msg)` unless `cond` (the validation step of every config)."""
+    if not cond:
+        raise ConfigError(msg)
+
+
 def _is_dataclass_type(tp: Any) -> bool:
     return isinstance(tp, type) and dataclasses.is_dataclass(tp)
 

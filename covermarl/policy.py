@@ -23,3 +23,14 @@ class Policy(Protocol):
     def act(self, obs: Observation, world: World) -> np.ndarray:
         """Actions (E,k) int64 for the batch."""
         ...
+
+
+def random_allowed_actions(mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(E,k) int64 actions, each uniform over its allowed actions in `mask` (E,k,5) bool.
+
+    The warm-up actions of training and the tests' random rollouts. (`RandomPlanner` keeps
+    its own draw: its key stream defines the published random-baseline figures.)
+    """
+    u = rng.random(mask.shape)
+    u[~mask] = -1.0
+    return u.argmax(-1).astype(np.int64)

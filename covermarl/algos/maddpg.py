@@ -38,46 +38,87 @@ from __future__ import annotations
 import copy
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from covermarl.algos.base import IntrinsicFn, Priorities
 from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_argmax
+from covermarl.buffers import (
+    PrioritizedSampler,
+    SequenceSampler,
+    Storage,
+    UniformSampler,
+    combine_td_errors,
+)
+from covermarl.buffers.config import ReplayConfig
+from covermarl.buffers.schema import ObsDims as Dims
+from covermarl.buffers.schema import obs_dims
+from covermarl.config_io import check as _check
 from covermarl.env.types import Observation, World
-from covermarl.exploration.curiosity import CuriosityModule
+from covermarl.exploration.curiosity import CuriosityConfig, CuriosityModule
 from covermarl.models import ActorNet, CriticNet, build_actor, build_critic
+from covermarl.models.config import ModelConfig
 from covermarl.models.mlp import Hidden
-from covermarl.training.config import AlgoConfig, CuriosityConfig, ModelConfig
+from covermarl.policy import random_allowed_actions
 
-__all__ = ["MADDPG", "Batch", "Dims", "LearnedPolicy", "NonFiniteLossError"]
+__all__ = [
+    "MADDPG",
+    "Batch",
+    "Dims",
+    "LearnedPolicy",
+    "MADDPGConfig",
+    "NonFiniteLossError",
+]
 
 # (h, c), each (N, k, hidden); None for stateless actors.
 AgentHidden = tuple[torch.Tensor, torch.Tensor] | None
 
 
+@dataclass(frozen=True)
+class MADDPGConfig:
+    """Discrete MADDPG (paper section 4.1, values of section 5.2); YAML section `algo`."""
+
+    name: Literal["maddpg"] = "maddpg"
+    """Registry key of the learner (`covermarl.algos.LEARNERS`); a missing name = maddpg."""
+
+    gamma: float = 0.95
+    """Discount factor gamma."""
+    tau: float = 0.01
+    """Soft target update factor: theta' <- tau theta + (1 - tau) theta'."""
+    actor_lr: float = 5e-4
+    """Adam learning rate of the actors."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critics."""
+    grad_clip: float | None = 0.5
+    """Max gradient norm per network (None = no clipping); 0.5 as in Lowe et al.'s code."""
+    gumbel_tau: float = 1.0
+    """Temperature of the straight-through Gumbel-softmax (acting and actor loss)."""
+    logit_reg: float = 1.0
+    """Weight of the mean squared logits added to the actor loss (Lowe et al.'s p_reg). Their
+    1e-3 lets the straight-through actor saturate within a few hundred updates (entropy ~0,
+    greedy coverage below random on 5x5); 1.0 keeps it learning (docs/training.md)."""
+    share_parameters: bool = False
+    """False: one actor and one critic per agent (paper). True: one shared actor and one
+    shared critic with an agent-id one-hot input (much faster on CPU)."""
+
+    def __post_init__(self) -> None:
+        _check(0.0 <= self.gamma <= 1.0, f"algo.gamma must be in [0, 1], got {self.gamma}")
+        _check(0.0 < self.tau <= 1.0, f"algo.tau must be in (0, 1], got {self.tau}")
+        _check(self.actor_lr > 0 and self.critic_lr > 0, "algo learning rates must be > 0")
+        _check(
+            self.grad_clip is None or self.grad_clip > 0,
+            f"algo.grad_clip must be > 0 or null, got {self.grad_clip}",
+        )
+        _check(self.gumbel_tau > 0, f"algo.gumbel_tau must be > 0, got {self.gumbel_tau}")
+        _check(self.logit_reg >= 0, f"algo.logit_reg must be >= 0, got {self.logit_reg}")
+
+
 class NonFiniteLossError(FloatingPointError):
     """A training loss became NaN or infinite; the message names the loss and the update."""
-
-
-@dataclass(frozen=True)
-class Dims:
-    """Shapes the networks are built for (from `CoverageCore`)."""
-
-    grid_shape: tuple[int, int, int]
-    """(C, z, z) of one agent's local window."""
-    vector_dim: int
-    """V of one agent's local vector."""
-    state_shape: tuple[int, int, int]
-    """(5, H, W) of the global state grid."""
-    state_vector_dim: int
-    """S = 2 + 3k."""
-    n_agents: int
-    """k."""
-    n_actions: int = 5
-    """A."""
 
 
 @dataclass
@@ -108,6 +149,14 @@ class Batch:
     first: torch.Tensor
     weights: torch.Tensor
     burn_in: int = 0
+    sample: Any = None
+    """The sampler's `SampleBatch` / `SequenceBatch` (indices, for the new priorities)."""
+
+
+_BATCH_KEYS = tuple(
+    k for k in Batch.__dataclass_fields__ if k not in ("weights", "burn_in", "sample")
+)
+"""Batch fields read from storage (the transition schema's keys)."""
 
 
 def _flat2(x: torch.Tensor) -> torch.Tensor:
@@ -142,7 +191,8 @@ def _params(modules: Iterable[nn.Module]) -> list[nn.Parameter]:
 
 
 class MADDPG:
-    """Actors, centralised critics, their targets and optimizers, and the update.
+    """Actors, centralised critics, their targets and optimizers, and the update; an
+    off-policy `covermarl.algos.base.Learner` registered as `maddpg`.
 
     Args:
         dims: network input shapes.
@@ -154,18 +204,29 @@ class MADDPG:
             untouched) and the Gumbel noise generator. The curiosity module is initialised
             from its own derived seed, so switching it on leaves every other network and
             random stream unchanged.
+        replay: replay settings (sampler kind, batch size, windows); default `ReplayConfig()`.
+        warmup_steps: transitions collected with uniformly random allowed actions first.
     """
+
+    name: ClassVar[str] = "maddpg"
+    on_policy: ClassVar[bool] = False
+    config_class: ClassVar[type] = MADDPGConfig
 
     def __init__(
         self,
         dims: Dims,
-        algo: AlgoConfig,
+        algo: MADDPGConfig,
         model: ModelConfig,
         curiosity: CuriosityConfig | None = None,
         device: str | torch.device = "cpu",
         seed: int = 0,
+        replay: ReplayConfig | None = None,
+        warmup_steps: int = 0,
     ) -> None:
         self.dims, self.algo, self.model = dims, algo, model
+        self.replay = replay if replay is not None else ReplayConfig()
+        self.warmup_steps = warmup_steps
+        self._last_td: np.ndarray | None = None
         self.curiosity_cfg = curiosity if curiosity is not None else CuriosityConfig()
         self.device = torch.device(device)
         self.k = dims.n_agents
@@ -197,7 +258,7 @@ class MADDPG:
             p.requires_grad_(False)
         self.actor_optim = torch.optim.Adam(self.actors.parameters(), lr=algo.actor_lr)
         self.critic_optim = torch.optim.Adam(self.critics.parameters(), lr=algo.critic_lr)
-        self.recurrent = bool(self.actors[0].is_recurrent)
+        self.recurrent = model.recurrent
         self.curiosity: CuriosityModule | None = None
         self.curiosity_optim: torch.optim.Optimizer | None = None
         if self.curiosity_cfg.enabled:
@@ -315,8 +376,8 @@ class MADDPG:
         obs: Observation,
         hidden: AgentHidden,
         explore: bool = True,
-    ) -> tuple[np.ndarray, AgentHidden]:
-        """Actions (E,k) int64 inside `obs.mask` and the next hidden state.
+    ) -> tuple[np.ndarray, AgentHidden, dict[str, np.ndarray]]:
+        """Actions (E,k) int64 inside `obs.mask`, the next hidden state, no extras.
 
         Exploration samples the masked straight-through Gumbel-softmax (temperature
         `algo.gumbel_tau`, the learner's generator); `explore=False` is the masked argmax.
@@ -334,10 +395,15 @@ class MADDPG:
             onehot = gumbel_softmax_st(logits, mask, self.algo.gumbel_tau, self.generator)
         else:
             onehot = onehot_argmax(logits, mask)
-        return onehot.argmax(-1).cpu().numpy().astype(np.int64), hidden
+        return onehot.argmax(-1).cpu().numpy().astype(np.int64), hidden, {}
 
     # ------------------------------------------------------------------ the update
-    def update(self, b: Batch) -> tuple[dict[str, float], np.ndarray]:
+    def update(self, batch: Batch) -> dict[str, float]:
+        """`train_step(batch)`'s metrics; its TD errors are kept for `priorities(batch)`."""
+        metrics, self._last_td = self.train_step(batch)
+        return metrics
+
+    def train_step(self, b: Batch) -> tuple[dict[str, float], np.ndarray]:
         """One MADDPG update on batch `b` (see the module docstring for the steps).
 
         Returns:
@@ -498,7 +564,8 @@ class MADDPG:
             KeyError / RuntimeError / ValueError: missing entries or mismatched shapes.
         """
         self.actors.load_state_dict(state["actors"])
-        if actors_only:
+        if actors_only:  # an evaluation policy: no critics, targets or optimizers needed
+            self.actors.eval()
             return
         # optimizers keep the given tensors as their state: copy so nothing is shared
         state = copy.deepcopy(dict(state))
@@ -514,6 +581,130 @@ class MADDPG:
         if self.curiosity is not None and self.curiosity_optim is not None:
             self.curiosity.load_state_dict(state["curiosity"])
             self.curiosity_optim.load_state_dict(state["curiosity_optim"])
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def from_config(cls, config: Any, device: str = "cpu") -> MADDPG:
+        """A fresh learner for an `ExperimentConfig` (shapes from its `env`, no core built),
+        seeded with `train.seed`."""
+        return cls(
+            obs_dims(config.env),
+            config.algo,
+            config.model,
+            config.curiosity,
+            device=device,
+            seed=config.train.seed,
+            replay=config.replay,
+            warmup_steps=config.train.warmup_steps,
+        )
+
+    def describe(self) -> str:
+        """The run-log line naming the components."""
+        return (
+            f"actor={self.model.actor}, critic={self.model.critic}, shared={self.shared}, "
+            f"PER={self.replay.prioritized}, curiosity={self.curiosity is not None}"
+        )
+
+    # ------------------------------------------------------------------ replay side
+    def make_sampler(self, storage: Storage, beta_steps: int) -> Any:
+        """Sequence windows for recurrent actors, else PER or uniform transitions."""
+        rc = self.replay
+        if self.recurrent:
+            return SequenceSampler(
+                storage,
+                rc.seq_len,
+                rc.burn_in,
+                rc.prioritized,
+                alpha=rc.alpha,
+                beta_start=rc.beta_start,
+                beta_steps=beta_steps,
+                eps=rc.eps,
+            )
+        if rc.prioritized:
+            return PrioritizedSampler(storage, rc.alpha, rc.beta_start, beta_steps, rc.eps)
+        return UniformSampler(storage)
+
+    @property
+    def batch_items(self) -> int:
+        """Items drawn per update: `batch_size` transitions, or for recurrent actors
+        `ceil(batch_size / seq_len)` windows, so one update trains on about `batch_size`
+        loss-carrying steps either way (see docs/training.md)."""
+        rc = self.replay
+        return -(-rc.batch_size // rc.seq_len) if self.recurrent else rc.batch_size
+
+    def replay_ready(self, storage: Storage, sampler: Any) -> bool:
+        """Enough stored transitions to learn (after a resume without replay: refilled)."""
+        need = max(self.replay.batch_size, min(self.warmup_steps, storage.capacity))
+        if len(storage) < need:
+            return False
+        return not (self.recurrent and sampler.num_valid_starts == 0)
+
+    def sample(self, sampler: Any, rng: np.random.Generator) -> Batch:
+        """Draw `batch_items` from `sampler` and turn them into tensors (time first)."""
+        sb = sampler.sample(self.batch_items, rng)
+        data = sampler.storage.gather(sb.t_idx, sb.e_idx)
+        dev, seq = self.device, self.recurrent
+
+        def t(x: np.ndarray) -> torch.Tensor:
+            a = torch.from_numpy(x)
+            a = a.transpose(0, 1) if seq else a.unsqueeze(0)  # (T, B, ...)
+            return a.to(dev)
+
+        burn = sampler.burn_in if seq else 0
+        if seq:
+            assert not sb.loss_mask[:, :burn].any() and sb.loss_mask[:, burn:].all()
+        fields = {k: t(data[k]) for k in _BATCH_KEYS}
+        fields["action"] = fields["action"].to(torch.int64)
+        return Batch(
+            **fields, weights=torch.from_numpy(sb.weights).to(dev), burn_in=burn, sample=sb
+        )
+
+    def priorities(self, batch: Batch) -> Priorities | None:
+        """PER priorities from the last update's |TD|: per transition the mean over agents,
+        per window eta max + (1 - eta) mean over its steps (R2D2). None without PER."""
+        if not self.replay.prioritized or self._last_td is None:
+            return None
+        td = self._last_td  # (T', B)
+        prio = combine_td_errors(td.T, eta=self.replay.eta) if self.recurrent else td[0]
+        return batch.sample.t_idx, batch.sample.e_idx, prio
+
+    def explore(
+        self, obs: Observation, hidden: AgentHidden, env_steps: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, AgentHidden]:
+        """Training actions: Gumbel samples, or uniformly random allowed actions for the first
+        `warmup_steps` transitions (an LSTM actor still runs, so its state stays current)."""
+        warm = env_steps < self.warmup_steps
+        if self.recurrent or not warm:
+            actions, hidden, _ = self.act(obs, hidden, explore=True)
+            if not warm:
+                return actions, hidden
+        return random_allowed_actions(obs.mask, rng), hidden
+
+    def intrinsic_fn(self) -> IntrinsicFn | None:
+        """The curiosity reward of a collected step (E,k), for the episode statistics."""
+        cur = self.curiosity
+        if cur is None:
+            return None
+        dev = self.device
+
+        def fn(obs: Observation, actions: np.ndarray, nxt: Observation) -> np.ndarray:
+            e, k = actions.shape
+
+            def flat(x: np.ndarray) -> torch.Tensor:
+                return torch.from_numpy(x.reshape(e * k, *x.shape[2:])).to(dev)
+
+            r = cur.intrinsic_reward(
+                flat(obs.grid),
+                flat(obs.vector),
+                torch.from_numpy(actions.reshape(-1)).to(dev),
+                flat(nxt.grid),
+                flat(nxt.vector),
+                update_stats=False,
+            )
+            out: np.ndarray = r.view(e, k).cpu().numpy()
+            return out
+
+        return fn
 
     def networks(self) -> dict[str, nn.Module]:
         """Every module with parameters, by name (for checks and tests)."""
@@ -556,7 +747,7 @@ class LearnedPolicy:
         e = obs.grid.shape[0]
         if e != self._n:
             self._hidden, self._n = self.learner.initial_hidden(e), e
-        actions, self._hidden = self.learner.act(obs, self._hidden, explore=not self.greedy)
+        actions, self._hidden, _ = self.learner.act(obs, self._hidden, explore=not self.greedy)
         return actions
 
 

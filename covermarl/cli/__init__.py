@@ -16,9 +16,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "covermarl.cli.demo",
         "the main job on its defaults: train, evaluate, pictures",
     ),
-    "train": ("covermarl.training.off_policy", "train a learner from a YAML config"),
+    "train": ("covermarl.cli.train", "train a learner from a YAML config"),
     "evaluate": ("covermarl.evaluation.evaluate", "held-out evaluation of a policy"),
-    "render": ("covermarl.viz.render", "write an episode animation (GIF)"),
+    "render": ("covermarl.cli.render", "write an episode animation (GIF)"),
     "sweep": ("covermarl.runs.sweep", "run (config x seed) trials locally or on Ray"),
     "reproduce": ("covermarl.paper.table1", "reproduce the paper's Table 1"),
 }

@@ -12,12 +12,11 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
 from pathlib import Path
 from typing import Any
 
 from covermarl.config_io import configs_dir
+from covermarl.io import write_json_atomic
 
 __all__ = ["add_arguments", "demo", "run"]
 
@@ -97,9 +96,10 @@ def demo(
         },
         "pictures": {k: str(v) for k, v in pictures.items() if v is not None},
     }
-    tmp = out / "demo_summary.json.tmp"
-    tmp.write_text(json.dumps(result, indent=2, default=float))
-    os.replace(tmp, out / "demo_summary.json")
+    # NaN kept as in earlier summaries (a censored makespan mean)
+    write_json_atomic(
+        out / "demo_summary.json", result, default=float, allow_nan=True, newline=False
+    )
     return result
 
 

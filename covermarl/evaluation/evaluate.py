@@ -10,12 +10,9 @@ definitions are in docs/evaluation.md; `validate_report` checks a report's struc
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
 import re
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,6 +25,7 @@ from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
 from covermarl.evaluation import metrics as M
 from covermarl.evaluation.seeds import eval_seeds
+from covermarl.io import write_json_atomic
 from covermarl.policy import Policy
 
 SCHEMA_VERSION = 1
@@ -308,22 +306,6 @@ def reports_of(obj: Any) -> list[dict[str, Any]]:
     return items
 
 
-def write_json_atomic(obj: Any, path: str | Path) -> Path:
-    """Write `obj` as JSON to `path` through a temporary file and `os.replace`."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=1, allow_nan=False)
-            f.write("\n")
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return p
-
-
 # ----------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `covermarl evaluate`."""
@@ -512,7 +494,7 @@ def run(args: argparse.Namespace) -> int:
     print(format_markdown(reports) if args.markdown else format_table(reports))
     if args.json:
         payload = reports[0] if len(reports) == 1 else {"reports": reports}
-        print(f"wrote {write_json_atomic(payload, args.json)}")
+        print(f"wrote {write_json_atomic(args.json, payload, indent=1)}")
     if args.plots:
         for p in write_plots(reports, args.plots):
             print(f"wrote {p}")

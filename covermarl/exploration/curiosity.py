@@ -28,15 +28,46 @@ in the paper) and ``alpha_curiosity`` are the learner's business.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from covermarl.config_io import check as _check
 from covermarl.models.mlp import check_obs, normalise_obs_grid
 
-__all__ = ["CuriosityLoss", "CuriosityModule", "RunningMeanStd"]
+__all__ = ["CuriosityConfig", "CuriosityLoss", "CuriosityModule", "RunningMeanStd"]
+
+
+@dataclass(frozen=True)
+class CuriosityConfig:
+    """Curiosity-based intrinsic reward (paper sections 4.2 and 5.2)."""
+
+    enabled: bool = False
+    """Train the curiosity module and add its reward to the replayed rewards."""
+    alpha_curiosity: float = 0.1
+    """Weight in R_total = R_k + alpha_curiosity * R_curiosity, in [0, 1]."""
+    lr: float = 1e-3
+    """Adam learning rate of the curiosity module."""
+    embed_dim: int = 64
+    """Size of the feature embedding phi."""
+    inverse_weight: float = 1.0
+    """Weight of the inverse-dynamics loss that keeps phi from collapsing."""
+    normalise_features: bool = True
+    """L2-normalise phi (bounds R_curiosity to [0, 4])."""
+    normalise_reward: bool = False
+    """Divide R_curiosity by its running standard deviation."""
+
+    def __post_init__(self) -> None:
+        _check(
+            0.0 <= self.alpha_curiosity <= 1.0,
+            f"curiosity.alpha_curiosity must be in [0, 1], got {self.alpha_curiosity}",
+        )
+        _check(self.lr > 0, f"curiosity.lr must be > 0, got {self.lr}")
+        _check(self.embed_dim >= 1, f"curiosity.embed_dim must be >= 1, got {self.embed_dim}")
+        _check(self.inverse_weight >= 0, "curiosity.inverse_weight must be >= 0")
 
 
 class CuriosityLoss(NamedTuple):

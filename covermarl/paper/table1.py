@@ -45,6 +45,7 @@ import numpy as np
 
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
+from covermarl.io import write_json_atomic, write_text_atomic
 from covermarl.runs.aggregate import Stat, format_stat, stat_of
 from covermarl.runs.sweep import (
     ENGINES,
@@ -52,8 +53,6 @@ from covermarl.runs.sweep import (
     SweepResult,
     run_sweep,
     train_trial,
-    write_json_atomic,
-    write_text_atomic,
 )
 
 SETTINGS: tuple[str, ...] = ("10x10_w3", "10x10_w9", "20x20_w5", "20x20_w17")

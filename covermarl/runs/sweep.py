@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from covermarl.io import write_json_atomic, write_text_atomic
 from covermarl.runs.aggregate import AggregateRow, aggregate_records, rows_to_json
 from covermarl.runs.aggregate import to_csv as aggregate_csv
 from covermarl.runs.aggregate import to_markdown as aggregate_markdown
@@ -134,20 +135,6 @@ def parse_seeds(spec: str | Sequence[str] | Sequence[int]) -> list[int]:
             raise SweepError(f"seed range {tok!r} is reversed")
         seeds += range(lo, hi + 1)
     return list(dict.fromkeys(seeds))
-
-
-def write_text_atomic(path: str | Path, text: str) -> None:
-    """Write `text` to `path` via a temp file in the same folder and `os.replace`."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, p)
-
-
-def write_json_atomic(path: str | Path, obj: Any) -> None:
-    """JSON-dump `obj` (NaN not allowed: write null) atomically."""
-    write_text_atomic(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
 def default_workers(threads_per_trial: int = 1) -> int:

@@ -23,8 +23,7 @@ import tempfile
 import time
 from typing import Any
 
-import numpy as np
-
+from covermarl.policy import random_allowed_actions
 from covermarl.training.config import ExperimentConfig, load_experiment_config
 
 __all__ = ["add_arguments", "bench_train", "run"]
@@ -38,15 +37,12 @@ def _bench_variant(config: ExperimentConfig, updates: int, steps: int) -> dict[s
         e = config.train.num_envs
         need = max(config.replay.batch_size, config.replay.seq_len + config.replay.burn_in) * 2
         while len(tr.storage) < need * e or not tr.replay_ready:  # random warm-up fill
-            mask = tr.collector.obs.mask
-            u = tr.rng.random(mask.shape)
-            u[~mask] = -1.0
-            tr.collector.step(u.argmax(-1).astype(np.int64))
+            tr.collector.step(random_allowed_actions(tr.collector.obs.mask, tr.rng))
         tr.env_steps = config.train.warmup_steps  # act with the actors from now on
-        fn = tr._intrinsic_fn()
+        fn = tr.learner.intrinsic_fn()
         t0 = time.perf_counter()
         for _ in range(steps):
-            tr.collector.step(tr._actions(tr.collector.obs), fn)
+            tr.collect(fn)
         env_sps = steps * e / (time.perf_counter() - t0)
         tr.update_once()  # first call allocates
         t0 = time.perf_counter()

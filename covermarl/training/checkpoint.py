@@ -4,9 +4,10 @@ A checkpoint file (`last.pt`, `best.pt`) is a dict:
 
 | key | content |
 | --- | --- |
-| `format`, `kind` | `CHECKPOINT_FORMAT`, `"covermarl-maddpg"` |
+| `format`, `kind` | `CHECKPOINT_FORMAT`, `"covermarl"` |
+| `learner_name` | the `covermarl.algos.LEARNERS` key of the learner (`"maddpg"`, ...) |
 | `config` | the resolved `ExperimentConfig` as a dict |
-| `learner` | networks, targets, optimizers, curiosity + its optimizer, Gumbel generator |
+| `learner` | the learner's `state_dict()` (networks, targets, optimizers, ...) |
 | `sampler` | sampler state (PER priorities and beta position) |
 | `storage` | replay storage (only with `train.save_replay`, else None) |
 | `collector` | the core's full state (seeds, episode counters, maps), obs, episode sums |
@@ -15,28 +16,29 @@ A checkpoint file (`last.pt`, `best.pt`) is a dict:
 
 Writes go to a temporary file in the same folder, then `os.replace`, so a crash never leaves
 a half-written checkpoint. `read_checkpoint` raises `CheckpointError` for a missing,
-truncated, foreign or mismatched file. `load_policy` turns a checkpoint (or a run folder:
-its `best.pt`, else `last.pt`) into a greedy `Policy`.
+truncated, foreign or mismatched file. Checkpoints written before the learner registry
+(`kind` `"covermarl-maddpg"`, no `learner_name`) are MADDPG's and still load.
+`load_policy` turns a checkpoint (or a run folder: its `best.pt`, else `last.pt`) into a
+greedy `Policy`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from covermarl.algos import DEFAULT_LEARNER, learner_class
 from covermarl.env.config import EnvConfig
-from covermarl.env.core import CoverageCore
+from covermarl.io import atomic_path
 from covermarl.training.config import ConfigError, ExperimentConfig
 
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CheckpointError",
     "build_learner",
-    "dims_for",
     "load_policy",
     "read_checkpoint",
     "resolve_checkpoint_path",
@@ -45,7 +47,9 @@ __all__ = [
 
 CHECKPOINT_FORMAT = 1
 """Version of the checkpoint layout; bumped when it changes."""
-_KIND = "covermarl-maddpg"
+_KIND = "covermarl"
+_OLD_KINDS = {"covermarl-maddpg": "maddpg"}
+"""Kinds written before the registry -> the learner they hold."""
 _REQUIRED = ("format", "kind", "config", "learner")
 
 
@@ -53,36 +57,14 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, corrupt, of another format, or does not match the run."""
 
 
-def dims_for(env: EnvConfig) -> Any:
-    """Network input shapes (`covermarl.algos.maddpg.Dims`) for an env config."""
-    from covermarl.algos.maddpg import Dims
-
-    core = CoverageCore(env, num_envs=1)
-    return Dims(
-        grid_shape=core.grid_shape,
-        vector_dim=core.vector_dim,
-        state_shape=core.state_shape,
-        state_vector_dim=core.state_vector_dim,
-        n_agents=env.n_agents,
-    )
-
-
 def build_learner(config: ExperimentConfig, device: str = "cpu") -> Any:
-    """A fresh `MADDPG` learner for `config`, seeded with `train.seed`."""
-    from covermarl.algos.maddpg import MADDPG
-
-    return MADDPG(
-        dims_for(config.env),
-        config.algo,
-        config.model,
-        config.curiosity,
-        device=device,
-        seed=config.train.seed,
-    )
+    """A fresh learner of the class `config.algo.name` selects, seeded with `train.seed`."""
+    return learner_class(config.algo.name).from_config(config, device=device)
 
 
 def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
-    """Atomically write `payload` (temp file in the same folder + `os.replace`).
+    """Atomically write `payload` (`covermarl.io`), recording the learner named by its
+    `config` (`algo.name`).
 
     Raises:
         CheckpointError: a network parameter is NaN/inf (a diverged state is never saved).
@@ -93,15 +75,10 @@ def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> None:
             floating = torch.is_tensor(value) and value.is_floating_point()
             if floating and not bool(torch.isfinite(value).all()):
                 raise CheckpointError(f"refusing to save: {name}.{key} is not finite")
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
-    try:
-        torch.save({"format": CHECKPOINT_FORMAT, "kind": _KIND, **payload}, tmp)
-        os.replace(tmp, p)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp:
+        name = payload.get("config", {}).get("algo", {}).get("name", DEFAULT_LEARNER)
+        header = {"format": CHECKPOINT_FORMAT, "kind": _KIND, "learner_name": name}
+        torch.save({**header, **payload}, tmp)
 
 
 def resolve_checkpoint_path(path: str | Path, prefer: str = "best.pt") -> Path:
@@ -129,8 +106,10 @@ def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
         data = torch.load(p, map_location=map_location, weights_only=False)
     except Exception as err:  # torch raises many types for corrupt files
         raise CheckpointError(f"cannot read checkpoint {p}: {type(err).__name__}: {err}") from err
-    if not isinstance(data, dict) or data.get("kind") != _KIND:
-        raise CheckpointError(f"{p} is not a covermarl MADDPG checkpoint")
+    if not isinstance(data, dict) or (
+        data.get("kind") != _KIND and data.get("kind") not in _OLD_KINDS
+    ):
+        raise CheckpointError(f"{p} is not a covermarl checkpoint")
     missing = [key for key in _REQUIRED if key not in data]
     if missing:
         raise CheckpointError(f"checkpoint {p} is missing {missing}")
@@ -138,10 +117,22 @@ def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
         raise CheckpointError(
             f"checkpoint {p} has format {data['format']}, this code reads {CHECKPOINT_FORMAT}"
         )
+    name = data.get("learner_name", _OLD_KINDS.get(data["kind"], DEFAULT_LEARNER))
+    config = data["config"]
+    if not isinstance(config, dict):
+        raise CheckpointError(f"checkpoint {p} holds no config mapping")
+    algo = config.get("algo") or {}
+    if not isinstance(algo, dict) or algo.get("name", DEFAULT_LEARNER) != name:
+        raise CheckpointError(
+            f"checkpoint {p} holds a {name!r} learner but its config names "
+            f"{algo.get('name', DEFAULT_LEARNER) if isinstance(algo, dict) else algo!r}"
+        )
     try:
+        learner_class(name)
         data["config_obj"] = ExperimentConfig.from_dict(data["config"])
     except ConfigError as err:
         raise CheckpointError(f"checkpoint {p} holds an invalid config: {err}") from err
+    data["learner_name"] = name
     data["path"] = str(p)
     return data
 
@@ -203,9 +194,7 @@ def load_policy(
         raise CheckpointError(
             f"checkpoint {data['path']} does not match its config: {err}"
         ) from err
-    for net in learner.actors:
-        net.eval()
-    name = f"maddpg:{Path(data['path']).parent.name}/{Path(data['path']).name}"
-    if not greedy:
-        name += ":sampled"
-    return learner.policy(greedy=greedy, name=name), config.env
+    policy = learner.policy(greedy=greedy)
+    name = f"{data['learner_name']}:{Path(data['path']).parent.name}/{Path(data['path']).name}"
+    policy.name = name + ("" if greedy else ":sampled")
+    return policy, config.env

@@ -4,19 +4,7 @@
 (the true next observation from `StepResult.next_obs()`, compact dtypes) and returns the
 episodes that finished with their statistics. It never goes through the PettingZoo dict API.
 
-Storage layout, per env (k agents, window z, C channels, H x W map, S = 2 + 3k):
-
-| key | shape | dtype |
-| --- | --- | --- |
-| grid, next_grid | (k, C, z, z) | uint8 |
-| vector, next_vector | (k, V) | float32 |
-| mask, next_mask | (k, 5) | bool |
-| state_grid, next_state_grid | (5, H, W) | uint8 |
-| state_vector, next_state_vector | (S,) | float32 |
-| action | (k,) | int8 |
-| reward | (k,) | float32 |
-| terminated | (k,) | bool (agent terminated after the step; not the time limit) |
-| first | () | bool (the step's observation starts an episode) |
+The stored row follows `covermarl.buffers.schema.transition_specs`.
 """
 
 from __future__ import annotations
@@ -29,32 +17,9 @@ import numpy as np
 
 from covermarl.buffers import Storage
 from covermarl.env.core import CoverageCore
-from covermarl.env.types import N_ACTIONS, REWARD_TERMS, Observation, StepResult
+from covermarl.env.types import REWARD_TERMS, Observation, StepResult
 
-__all__ = ["Collector", "EpisodeStats", "storage_specs"]
-
-
-def storage_specs(core: CoverageCore) -> dict[str, tuple[tuple[int, ...], Any]]:
-    """Replay specs for transitions of `core` (see the module table)."""
-    k = core.n_agents
-    g, v = (k, *core.grid_shape), (k, core.vector_dim)
-    sg, sv = core.state_shape, (core.state_vector_dim,)
-    return {
-        "grid": (g, np.uint8),
-        "vector": (v, np.float32),
-        "mask": ((k, N_ACTIONS), np.bool_),
-        "state_grid": (sg, np.uint8),
-        "state_vector": (sv, np.float32),
-        "action": ((k,), np.int8),
-        "reward": ((k,), np.float32),
-        "terminated": ((k,), np.bool_),
-        "next_grid": (g, np.uint8),
-        "next_vector": (v, np.float32),
-        "next_mask": ((k, N_ACTIONS), np.bool_),
-        "next_state_grid": (sg, np.uint8),
-        "next_state_vector": (sv, np.float32),
-        "first": ((), np.bool_),
-    }
+__all__ = ["Collector", "EpisodeStats"]
 
 
 @dataclass
@@ -80,7 +45,7 @@ class Collector:
 
     Args:
         core: the batched env (already constructed; `reset` is called here with `seeds`).
-        storage: replay storage built from `storage_specs(core)`.
+        storage: replay storage built from `transition_specs(core.config)`.
         seeds: E training env seeds (`covermarl.evaluation.seeds.train_seeds`).
     """
 
@@ -177,8 +142,3 @@ class Collector:
                     f"collector state {name} has shape {new.shape}, expected {own.shape}"
                 )
             own[...] = new
-
-
-def copy_value(value: Any) -> Any:
-    """Copy NumPy arrays; return other (immutable) values as they are."""
-    return value.copy() if isinstance(value, np.ndarray) else value

@@ -1,176 +1,51 @@
-"""`ExperimentConfig`: everything a training run needs, one frozen dataclass per section.
+"""`ExperimentConfig`: everything a training run needs, composed of each component's config.
 
-Sections (YAML top-level keys): `env` (`EnvConfig`), `algo` (MADDPG), `model` (network
-kinds and widths), `replay` (storage, PER, sequences), `curiosity`, `train` (schedule,
-seeds, device), `eval` (final held-out evaluation). Every component of the paper's framework
-is a switch here, not a code fork: `model.actor` (`mlp` | `cnn_lstm` | `cnn`),
-`replay.prioritized`, `curiosity.enabled`, `env.observation` (`pil` | `etr`).
+Sections (YAML top-level keys), each a frozen dataclass beside its code: `env`
+(`covermarl.env.config.EnvConfig`), `algo` (the learner's config, chosen by `algo.name` from
+`covermarl.algos.LEARNERS`; a missing name is `maddpg`, so older YAML keeps loading), `model`
+(`covermarl.models.config.ModelConfig`), `replay` (`covermarl.buffers.config.ReplayConfig`),
+`curiosity` (`covermarl.exploration.curiosity.CuriosityConfig`), and the two that belong to
+the training loop itself, `train` (schedule, seeds, device) and `eval` (final held-out
+evaluation). Every component of the paper's framework is a switch, not a code fork:
+`model.actor` (`mlp` | `cnn_lstm` | `cnn`), `replay.prioritized`, `curiosity.enabled`,
+`env.observation` (`pil` | `etr`).
 
 `load_experiment_config(path, overrides)` reads a YAML file and applies `key.sub=value`
-overrides; unknown keys and out-of-range values raise `ConfigError`. The defaults of `algo`,
-`replay` and `curiosity` are the paper's values (section 5.2).
+overrides; unknown keys and out-of-range values raise `ConfigError`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from covermarl.algos import DEFAULT_LEARNER, algo_config_class
+from covermarl.algos.maddpg import MADDPGConfig
+from covermarl.buffers.config import ReplayConfig
 from covermarl.config_io import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
+from covermarl.config_io import check as _check
 from covermarl.env.config import EnvConfig
+from covermarl.exploration.curiosity import CuriosityConfig
+from covermarl.io import write_text_atomic
+from covermarl.models.config import ModelConfig
 
 __all__ = [
-    "AlgoConfig",
     "ConfigError",
     "CuriosityConfig",
     "EvalConfig",
     "ExperimentConfig",
+    "MADDPGConfig",
     "ModelConfig",
     "ReplayConfig",
     "TrainConfig",
     "load_experiment_config",
+    "save_experiment_config",
 ]
 
-ActorKind = Literal["mlp", "cnn_lstm", "cnn"]
-CriticKind = Literal["mlp", "cnn"]
 Device = Literal["cpu", "cuda"]
-
-
-def _check(cond: bool, msg: str) -> None:
-    if not cond:
-        raise ConfigError(msg)
-
-
-@dataclass(frozen=True)
-class AlgoConfig:
-    """Discrete MADDPG (paper section 4.1, values of section 5.2)."""
-
-    gamma: float = 0.95
-    """Discount factor gamma."""
-    tau: float = 0.01
-    """Soft target update factor: theta' <- tau theta + (1 - tau) theta'."""
-    actor_lr: float = 5e-4
-    """Adam learning rate of the actors."""
-    critic_lr: float = 1e-3
-    """Adam learning rate of the critics."""
-    grad_clip: float | None = 0.5
-    """Max gradient norm per network (None = no clipping); 0.5 as in Lowe et al.'s code."""
-    gumbel_tau: float = 1.0
-    """Temperature of the straight-through Gumbel-softmax (acting and actor loss)."""
-    logit_reg: float = 1.0
-    """Weight of the mean squared logits added to the actor loss (Lowe et al.'s p_reg). Their
-    1e-3 lets the straight-through actor saturate within a few hundred updates (entropy ~0,
-    greedy coverage below random on 5x5); 1.0 keeps it learning (docs/training.md)."""
-    share_parameters: bool = False
-    """False: one actor and one critic per agent (paper). True: one shared actor and one
-    shared critic with an agent-id one-hot input (much faster on CPU)."""
-
-    def __post_init__(self) -> None:
-        _check(0.0 <= self.gamma <= 1.0, f"algo.gamma must be in [0, 1], got {self.gamma}")
-        _check(0.0 < self.tau <= 1.0, f"algo.tau must be in (0, 1], got {self.tau}")
-        _check(self.actor_lr > 0 and self.critic_lr > 0, "algo learning rates must be > 0")
-        _check(
-            self.grad_clip is None or self.grad_clip > 0,
-            f"algo.grad_clip must be > 0 or null, got {self.grad_clip}",
-        )
-        _check(self.gumbel_tau > 0, f"algo.gumbel_tau must be > 0, got {self.gumbel_tau}")
-        _check(self.logit_reg >= 0, f"algo.logit_reg must be >= 0, got {self.logit_reg}")
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Network kinds and widths (paper section 5.2; see `covermarl.models`)."""
-
-    actor: ActorKind = "mlp"
-    """`mlp` (PIL, 3 layers), `cnn_lstm` (ETR CNN + 64-unit LSTM) or `cnn` (no-LSTM ablation)."""
-    critic: CriticKind = "mlp"
-    """`mlp` (PIL, 4 layers) or `cnn` (ETR: 2 conv layers + FC 256-128-64)."""
-    actor_hidden: tuple[int, ...] = (128, 128)
-    """Hidden widths of the MLP actor (two hidden layers = the paper's three layers)."""
-    critic_hidden: tuple[int, ...] = (256, 256, 128)
-    """Hidden widths of the MLP critic (three hidden layers = the paper's four layers)."""
-
-    def __post_init__(self) -> None:
-        _check(
-            all(h > 0 for h in (*self.actor_hidden, *self.critic_hidden)),
-            "model hidden widths must be > 0",
-        )
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """Replay storage and sampler (paper sections 4.4 and 5.2)."""
-
-    capacity: int = 100_000
-    """Transitions kept (one transition = one env step of all k agents)."""
-    batch_size: int = 128
-    """Loss-carrying transitions per update; recurrent actors draw ceil(batch_size / seq_len)
-    windows of burn_in + seq_len steps."""
-    prioritized: bool = False
-    """Proportional prioritized replay (PER) on the critics' TD errors."""
-    alpha: float = 0.6
-    """PER exponent: p_i = (|delta_i| + eps)^alpha."""
-    beta_start: float = 0.4
-    """Initial IS exponent, annealed linearly to 1 over the run's updates."""
-    eps: float = 1e-6
-    """PER constant added to |delta|."""
-    beta_steps: int | None = None
-    """Updates over which beta reaches 1; None = the run's expected number of updates
-    (fixed when the run starts, kept on resume)."""
-    seq_len: int = 16
-    """Recurrent actors: steps per window that carry the loss."""
-    burn_in: int = 8
-    """Recurrent actors: leading steps that only warm up the LSTM state (no loss)."""
-    eta: float = 0.9
-    """Sequence priority: eta * max_t |delta_t| + (1 - eta) * mean_t |delta_t| (R2D2)."""
-
-    def __post_init__(self) -> None:
-        _check(self.capacity >= 1, f"replay.capacity must be >= 1, got {self.capacity}")
-        _check(self.batch_size >= 1, f"replay.batch_size must be >= 1, got {self.batch_size}")
-        _check(0.0 <= self.alpha <= 1.0, f"replay.alpha must be in [0, 1], got {self.alpha}")
-        _check(
-            0.0 <= self.beta_start <= 1.0,
-            f"replay.beta_start must be in [0, 1], got {self.beta_start}",
-        )
-        _check(self.eps > 0, f"replay.eps must be > 0, got {self.eps}")
-        _check(
-            self.beta_steps is None or self.beta_steps >= 0,
-            f"replay.beta_steps must be >= 0 or null, got {self.beta_steps}",
-        )
-        _check(self.seq_len >= 1, f"replay.seq_len must be >= 1, got {self.seq_len}")
-        _check(self.burn_in >= 0, f"replay.burn_in must be >= 0, got {self.burn_in}")
-        _check(0.0 <= self.eta <= 1.0, f"replay.eta must be in [0, 1], got {self.eta}")
-
-
-@dataclass(frozen=True)
-class CuriosityConfig:
-    """Curiosity-based intrinsic reward (paper sections 4.2 and 5.2)."""
-
-    enabled: bool = False
-    """Train the curiosity module and add its reward to the replayed rewards."""
-    alpha_curiosity: float = 0.1
-    """Weight in R_total = R_k + alpha_curiosity * R_curiosity, in [0, 1]."""
-    lr: float = 1e-3
-    """Adam learning rate of the curiosity module."""
-    embed_dim: int = 64
-    """Size of the feature embedding phi."""
-    inverse_weight: float = 1.0
-    """Weight of the inverse-dynamics loss that keeps phi from collapsing."""
-    normalise_features: bool = True
-    """L2-normalise phi (bounds R_curiosity to [0, 4])."""
-    normalise_reward: bool = False
-    """Divide R_curiosity by its running standard deviation."""
-
-    def __post_init__(self) -> None:
-        _check(
-            0.0 <= self.alpha_curiosity <= 1.0,
-            f"curiosity.alpha_curiosity must be in [0, 1], got {self.alpha_curiosity}",
-        )
-        _check(self.lr > 0, f"curiosity.lr must be > 0, got {self.lr}")
-        _check(self.embed_dim >= 1, f"curiosity.embed_dim must be >= 1, got {self.embed_dim}")
-        _check(self.inverse_weight >= 0, "curiosity.inverse_weight must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -240,8 +115,8 @@ class ExperimentConfig:
 
     env: EnvConfig = field(default_factory=EnvConfig)
     """The coverage environment (`covermarl.env.config.EnvConfig`)."""
-    algo: AlgoConfig = field(default_factory=AlgoConfig)
-    """MADDPG hyper-parameters."""
+    algo: Any = field(default_factory=MADDPGConfig)
+    """The learner's config dataclass (`algo.name` picks the class; default MADDPG)."""
     model: ModelConfig = field(default_factory=ModelConfig)
     """Actor and critic networks."""
     replay: ReplayConfig = field(default_factory=ReplayConfig)
@@ -254,8 +129,12 @@ class ExperimentConfig:
     """Final held-out evaluation."""
 
     def __post_init__(self) -> None:
-        recurrent = self.model.actor == "cnn_lstm"
-        if recurrent:
+        _check(
+            dataclasses.is_dataclass(self.algo)
+            and isinstance(getattr(self.algo, "name", None), str),
+            f"algo must be a learner config dataclass with a name, got {type(self.algo).__name__}",
+        )
+        if self.recurrent:
             window = self.replay.seq_len + self.replay.burn_in
             steps = self.replay.capacity // self.train.num_envs
             _check(
@@ -271,7 +150,7 @@ class ExperimentConfig:
     @property
     def recurrent(self) -> bool:
         """True when the actor has an LSTM (sequence replay with burn-in)."""
-        return self.model.actor == "cnn_lstm"
+        return self.model.recurrent
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (YAML-friendly)."""
@@ -280,13 +159,22 @@ class ExperimentConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ExperimentConfig:
-        """Build from a nested mapping; unknown keys raise `ConfigError`."""
-        return from_dict(cls, data, where="config")
+        """Build from a nested mapping; unknown keys raise `ConfigError`. The `algo` section
+        is read with the config class its `name` selects (`maddpg` when absent)."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"config: expected a mapping, got {type(data).__name__}")
+        rest = dict(data)
+        algo_data = rest.pop("algo", {})
+        if algo_data is None:
+            algo_data = {}
+        if not isinstance(algo_data, dict):
+            raise ConfigError(f"config.algo: expected a mapping, got {type(algo_data).__name__}")
+        name = algo_data.get("name", DEFAULT_LEARNER)
+        algo: Any = from_dict(algo_config_class(name), algo_data, where="config.algo")
+        return from_dict(cls, {**rest, "algo": algo}, where="config")
 
     def replace(self, **sections: Any) -> ExperimentConfig:
         """A copy with whole sections replaced (validated again)."""
-        import dataclasses
-
         return dataclasses.replace(self, **sections)
 
 
@@ -301,12 +189,7 @@ def load_experiment_config(
 
 
 def save_experiment_config(config: ExperimentConfig, path: str | Path) -> None:
-    """Write the resolved config as YAML, atomically (temp file + os.replace)."""
-    import os
-
+    """Write the resolved config as YAML, atomically (`covermarl.io`)."""
     import yaml
 
-    p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
-    os.replace(tmp, p)
+    write_text_atomic(path, yaml.safe_dump(config.to_dict(), sort_keys=False))

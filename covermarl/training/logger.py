@@ -12,9 +12,10 @@ crashed run may have logged past its last checkpoint), so the files continue sea
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 from typing import Any
+
+from covermarl.io import atomic_path
 
 __all__ = ["STREAM_STEP", "MetricsLogger", "read_csv"]
 
@@ -73,12 +74,10 @@ class MetricsLogger:
             columns = list(reader.fieldnames or [])
             key = STREAM_STEP.get(stream, columns[0] if columns else "")
             rows = [r for r in reader if float(r.get(key) or 0) <= last]
-        tmp = path.with_name(path.name + ".tmp")
-        with tmp.open("w", newline="") as f:
+        with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
             writer = csv.DictWriter(f, fieldnames=columns)
             writer.writeheader()
             writer.writerows(rows)
-        os.replace(tmp, path)
         self._columns[stream] = columns
 
     def log(self, stream: str, row: dict[str, float | int]) -> None:

@@ -1,13 +1,12 @@
-"""`covermarl train`: train MADDPG (and the paper's framework) on the batched core.
+"""The off-policy training loop, generic over the learner (`covermarl.algos.base`).
 
 One loop, E envs at a time (`train.num_envs`):
 
-1. act: uniformly random allowed actions for the first `train.warmup_steps` transitions, then
-   the actors' masked Gumbel-softmax samples (LSTM state kept per env, zeroed at `first`);
-2. step the core, store the transition (true next observation) in replay;
-3. `train.updates_per_step` MADDPG updates per batched step (fractional = every 1/x steps),
-   once the replay holds `max(batch_size, warmup_steps)` transitions; PER priorities from
-   the critics' TD errors (mean |delta| over agents; windows: eta max + (1 - eta) mean);
+1. act: `learner.explore(obs, hidden, env_steps, rng)` (the learner owns its warm-up);
+2. step the core, store the transition (true next observation) in replay (`Collector`);
+3. `train.updates_per_step` updates per batched step (fractional = every 1/x steps) once
+   `learner.replay_ready`: `batch = learner.sample(sampler, rng)`, `learner.update(batch)`,
+   then the sampler takes `learner.priorities(batch)` when the learner has them (PER);
 4. log finished episodes; every `train.eval_every` episodes a held-out greedy evaluation
    (odd seed stream) that keeps `best.pt`; every `train.checkpoint_every` episodes `last.pt`.
 
@@ -19,10 +18,7 @@ replay was saved, `train.save_replay`; otherwise the replay refills first).
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -30,17 +26,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from covermarl.algos.maddpg import MADDPG, Batch, NonFiniteLossError
-from covermarl.buffers import (
-    PrioritizedSampler,
-    SequenceSampler,
-    Storage,
-    UniformSampler,
-    combine_td_errors,
-)
+from covermarl.algos.base import OffPolicyLearner
+from covermarl.algos.maddpg import NonFiniteLossError
+from covermarl.buffers import Storage
+from covermarl.buffers.schema import transition_specs
 from covermarl.env.core import CoverageCore
-from covermarl.env.types import Observation
 from covermarl.evaluation.seeds import train_seeds
+from covermarl.io import write_json_atomic
 from covermarl.training.checkpoint import (
     CheckpointError,
     build_learner,
@@ -49,16 +41,15 @@ from covermarl.training.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from covermarl.training.collector import Collector, storage_specs
+from covermarl.training.collector import Collector
 from covermarl.training.config import (
     ConfigError,
     ExperimentConfig,
-    load_experiment_config,
     save_experiment_config,
 )
 from covermarl.training.logger import MetricsLogger, read_csv
 
-__all__ = ["NonFiniteLossError", "Trainer", "add_arguments", "run", "train"]
+__all__ = ["NonFiniteLossError", "Trainer", "plot_training_curves", "train"]
 
 
 def _evaluate(policy: Any, config: ExperimentConfig, episodes: int) -> dict[str, Any]:
@@ -71,67 +62,17 @@ def _evaluate(policy: Any, config: ExperimentConfig, episodes: int) -> dict[str,
     return result
 
 
-def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=float))
-    os.replace(tmp, path)
-
-
 def plot_training_curves(run_dir: str | Path, out: str | Path | None = None) -> Path | None:
-    """PNG of per-episode return and coverage over training (paper Fig. 4b/5b).
-
-    Uses `covermarl.viz.plots.training_curves` when it exists, else a small matplotlib
-    figure: raw values and a moving average, plus held-out eval coverage. None when there is
-    nothing to plot.
-    """
+    """PNG of per-episode return and coverage over training (paper Fig. 4b/5b), drawn by
+    `covermarl.viz.plots.training_curves`; None when there is nothing to plot."""
     run_dir = Path(run_dir)
     out = Path(out) if out is not None else run_dir / "curves.png"
     rows = read_csv(run_dir / "episodes.csv")
     if not rows:
         return None
-    try:
-        from covermarl.viz.plots import training_curves
+    from covermarl.viz.plots import training_curves
 
-        training_curves(run_dir / "episodes.csv", out, title=f"training: {run_dir.name}")
-        return out
-    except (ImportError, AttributeError):
-        pass
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ep = np.array([r["episode"] for r in rows])
-    evals = read_csv(run_dir / "eval.csv")
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for ax, key, label, scale in (
-        (axes[0], "return", "return per agent", 1.0),
-        (axes[1], "coverage", "coverage (%)", 100.0),
-    ):
-        y = np.array([r[key] for r in rows]) * scale
-        win = max(1, len(y) // 50)
-        ax.plot(ep, y, color="0.75", lw=0.6, label="episode")
-        if len(y) >= win:
-            smooth = np.convolve(y, np.ones(win) / win, mode="valid")
-            ax.plot(ep[win - 1 :], smooth, color="C0", lw=1.5, label=f"mean of {win}")
-        if key == "coverage" and evals:
-            ax.plot(
-                [r["episode"] for r in evals],
-                [r["coverage_pct"] for r in evals],
-                "o-",
-                color="C3",
-                ms=3,
-                label="held-out eval (greedy)",
-            )
-        ax.set_xlabel("episode")
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
-    tmp = out.with_name(out.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    os.replace(tmp, out)
+    training_curves(run_dir / "episodes.csv", out, title=f"training: {run_dir.name}")
     return out
 
 
@@ -165,12 +106,17 @@ class Trainer:
         self.core = CoverageCore(config.env, num_envs=e)
         rc = config.replay
         cap_steps = max(1, rc.capacity // e)
-        self.storage = Storage(storage_specs(self.core), cap_steps, e)
+        self.storage = Storage(transition_specs(config.env), cap_steps, e)
         self.collector = Collector(self.core, self.storage, train_seeds(tc.seed, e))
-        self.learner: MADDPG = build_learner(config, device=tc.device)
+        self.learner: OffPolicyLearner = build_learner(config, device=tc.device)
+        if self.learner.on_policy:
+            raise ConfigError(
+                f"algo.name {self.learner.name!r} is an on-policy learner; the off-policy "
+                f"loop trains replay learners only"
+            )
         self.rng = np.random.default_rng(tc.seed)
         self.beta_steps = rc.beta_steps if rc.beta_steps is not None else self.expected_updates()
-        self.sampler = self._make_sampler(self.beta_steps)
+        self.sampler = self.learner.make_sampler(self.storage, self.beta_steps)
         self.hidden = self.learner.initial_hidden(e)
         # schedule position
         self.episodes_done = 0
@@ -190,130 +136,35 @@ class Trainer:
         warm = max(tc.warmup_steps, self.config.replay.batch_size) / tc.num_envs
         return max(1, int(tc.updates_per_step * max(0.0, steps - warm)))
 
-    def _make_sampler(self, beta_steps: int) -> Any:
-        rc = self.config.replay
-        if self.config.recurrent:
-            return SequenceSampler(
-                self.storage,
-                rc.seq_len,
-                rc.burn_in,
-                rc.prioritized,
-                alpha=rc.alpha,
-                beta_start=rc.beta_start,
-                beta_steps=beta_steps,
-                eps=rc.eps,
-            )
-        if rc.prioritized:
-            return PrioritizedSampler(self.storage, rc.alpha, rc.beta_start, beta_steps, rc.eps)
-        return UniformSampler(self.storage)
-
-    @property
-    def batch_items(self) -> int:
-        """Items drawn per update: `batch_size` transitions, or for recurrent actors
-        `ceil(batch_size / seq_len)` windows, so one update trains on about `batch_size`
-        loss-carrying steps either way (see docs/training.md)."""
-        rc = self.config.replay
-        return -(-rc.batch_size // rc.seq_len) if self.config.recurrent else rc.batch_size
-
     @property
     def replay_ready(self) -> bool:
-        """Enough stored transitions to learn (after a resume without replay: refilled)."""
-        rc, tc = self.config.replay, self.config.train
-        need = max(rc.batch_size, min(tc.warmup_steps, self.storage.capacity))
-        if len(self.storage) < need:
-            return False
-        return not (self.config.recurrent and self.sampler.num_valid_starts == 0)
+        """The learner has enough stored experience to update."""
+        return self.learner.replay_ready(self.storage, self.sampler)
 
-    # ------------------------------------------------------------------ acting
-    def _actions(self, obs: Observation) -> np.ndarray:
-        warm = self.env_steps < self.config.train.warmup_steps
-        if self.learner.recurrent or not warm:
-            actions, self.hidden = self.learner.act(obs, self.hidden, explore=True)
-            if not warm:
-                return actions
-        # uniform over allowed actions
-        u = self.rng.random(obs.mask.shape)
-        u[~obs.mask] = -1.0
-        return u.argmax(-1).astype(np.int64)
-
-    def _intrinsic_fn(self) -> Any:
-        cur = self.learner.curiosity
-        if cur is None:
-            return None
-        dev = self.learner.device
-
-        def fn(obs: Observation, actions: np.ndarray, nxt: Observation) -> np.ndarray:
-            e, k = actions.shape
-
-            def flat(x: np.ndarray) -> torch.Tensor:
-                return torch.from_numpy(x.reshape(e * k, *x.shape[2:])).to(dev)
-
-            r = cur.intrinsic_reward(
-                flat(obs.grid),
-                flat(obs.vector),
-                torch.from_numpy(actions.reshape(-1)).to(dev),
-                flat(nxt.grid),
-                flat(nxt.vector),
-                update_stats=False,
-            )
-            out: np.ndarray = r.view(e, k).cpu().numpy()
-            return out
-
-        return fn
-
-    # ------------------------------------------------------------------ learning
-    def sample_batch(self) -> tuple[Batch, Any]:
-        """Draw a replay batch and turn it into tensors (time first)."""
-        sb = self.sampler.sample(self.batch_items, self.rng)
-        data = self.storage.gather(sb.t_idx, sb.e_idx)
-        dev = self.learner.device
-        seq = self.config.recurrent
-
-        def t(x: np.ndarray) -> torch.Tensor:
-            a = torch.from_numpy(x)
-            a = a.transpose(0, 1) if seq else a.unsqueeze(0)  # (T, B, ...)
-            return a.to(dev)
-
-        burn = self.sampler.burn_in if seq else 0
-        if seq:
-            assert not sb.loss_mask[:, :burn].any() and sb.loss_mask[:, burn:].all()
-        batch = Batch(
-            grid=t(data["grid"]),
-            vector=t(data["vector"]),
-            mask=t(data["mask"]),
-            state_grid=t(data["state_grid"]),
-            state_vector=t(data["state_vector"]),
-            action=t(data["action"]).to(torch.int64),
-            reward=t(data["reward"]),
-            terminated=t(data["terminated"]),
-            next_grid=t(data["next_grid"]),
-            next_vector=t(data["next_vector"]),
-            next_mask=t(data["next_mask"]),
-            next_state_grid=t(data["next_state_grid"]),
-            next_state_vector=t(data["next_state_vector"]),
-            first=t(data["first"]),
-            weights=torch.from_numpy(sb.weights).to(dev),
-            burn_in=burn,
+    # ------------------------------------------------------------------ acting, learning
+    def collect(self, intrinsic_fn: Any = None) -> list[Any]:
+        """One batched env step with the learner's training actions; finished episodes."""
+        actions, self.hidden = self.learner.explore(
+            self.collector.obs, self.hidden, self.env_steps, self.rng
         )
-        return batch, sb
+        _, finished = self.collector.step(actions, intrinsic_fn)
+        self.env_steps += self.config.train.num_envs
+        return finished
 
     def update_once(self) -> dict[str, float]:
-        """One learner update on a sampled batch; PER priorities refreshed from |td|."""
-        batch, sb = self.sample_batch()
-        metrics, td_abs = self.learner.update(batch)  # td_abs (T', B)
-        if self.config.replay.prioritized:
-            if self.config.recurrent:
-                prio = combine_td_errors(td_abs.T, eta=self.config.replay.eta)
-            else:
-                prio = td_abs[0]
-            self.sampler.update_priorities(sb.t_idx, sb.e_idx, prio)
+        """Sample a batch, update the learner, refresh the sampled items' priorities."""
+        batch = self.learner.sample(self.sampler, self.rng)
+        metrics = self.learner.update(batch)
+        prio = self.learner.priorities(batch)
+        if prio is not None:
+            self.sampler.update_priorities(*prio)
             metrics["beta"] = float(self.sampler.beta)
         return metrics
 
     # ------------------------------------------------------------------ checkpoints
     def payload(self, with_replay: bool) -> dict[str, Any]:
         """Everything to continue the run (see `covermarl.training.checkpoint`)."""
-        hidden = None if self.hidden is None else (self.hidden[0].cpu(), self.hidden[1].cpu())
+        hidden = _to_device(self.hidden, "cpu")
         return {
             "config": self.config.to_dict(),
             "learner": self.learner.state_dict(),
@@ -365,7 +216,7 @@ class Trainer:
             load_learner_state(self.learner, data["learner"], data["path"])
             if tr["beta_steps"] != self.beta_steps:
                 self.beta_steps = int(tr["beta_steps"])
-                self.sampler = self._make_sampler(self.beta_steps)
+                self.sampler = self.learner.make_sampler(self.storage, self.beta_steps)
             self.collector.load_state_dict(data["collector"])
             if data.get("storage") is not None:
                 self.storage.load_state_dict(data["storage"])
@@ -380,9 +231,7 @@ class Trainer:
             raise CheckpointError(
                 f"checkpoint {data['path']} does not match this run: {err}"
             ) from err
-        dev = self.learner.device
-        h = tr["hidden"]
-        self.hidden = None if h is None else (h[0].to(dev), h[1].to(dev))
+        self.hidden = _to_device(tr["hidden"], self.learner.device)
         self.episodes_done = int(tr["episodes_done"])
         self.env_steps = int(tr["env_steps"])
         self.update_acc = float(tr["update_acc"])
@@ -430,26 +279,21 @@ class Trainer:
         )
         self.log(
             f"run {self.run_dir}: {cfg.env.height}x{cfg.env.width} {cfg.env.observation} "
-            f"w{cfg.env.window}, k={cfg.env.n_agents}, E={tc.num_envs}, actor={cfg.model.actor}, "
-            f"critic={cfg.model.critic}, shared={cfg.algo.share_parameters}, "
-            f"PER={cfg.replay.prioritized}, curiosity={cfg.curiosity.enabled}, "
-            f"device={self.learner.device}"
+            f"w{cfg.env.window}, k={cfg.env.n_agents}, E={tc.num_envs}, "
+            f"{self.learner.name}: {self.learner.describe()}, device={self.learner.device}"
         )
         self.log(
             f"replay: {self.storage.capacity} transitions preallocated, "
             f"{self.storage.nbytes / 2**20:.1f} MiB (uint8 grids, bool masks, int8 actions)"
         )
-        intrinsic_fn = self._intrinsic_fn()
+        intrinsic_fn = self.learner.intrinsic_fn()
         bar = tqdm(total=target, initial=min(self.episodes_done, target), disable=not self.progress,
                    unit="ep", dynamic_ncols=True)  # fmt: skip
         t0, steps0, upd0 = time.perf_counter(), self.env_steps, self.learner.updates
         last_cov, last_ret = float("nan"), float("nan")
-        e = tc.num_envs
         try:
             while self.episodes_done < target:
-                actions = self._actions(self.collector.obs)
-                _, finished = self.collector.step(actions, intrinsic_fn)
-                self.env_steps += e
+                finished = self.collect(intrinsic_fn)
                 # updates
                 if self.replay_ready:
                     self.update_acc += tc.updates_per_step
@@ -602,7 +446,9 @@ def train(
         best = run_dir / "best.pt"
         policy = load_policy(best)[0] if best.exists() else trainer.learner.policy(greedy=True)
         final = _evaluate(policy, config, config.eval.episodes)
-        _write_json(run_dir / "final_eval.json", final)
+        write_json_atomic(
+            run_dir / "final_eval.json", final, default=float, allow_nan=True, newline=False
+        )
         cov = final["summary"]["coverage_pct"]["mean"]
         trainer.log(f"final held-out evaluation ({config.eval.episodes} episodes): {cov:.2f}%")
     return {
@@ -623,51 +469,10 @@ def _replace(section: Any, **changes: Any) -> Any:
     return dataclasses.replace(section, **changes)
 
 
-# ---------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """`covermarl train` options."""
-    parser.add_argument("--config", help="experiment YAML (default: DIR/config.yaml on --resume)")
-    parser.add_argument("--episodes", type=int, help="override train.episodes")
-    parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="override a config value, e.g. --set algo.share_parameters=true (repeatable)",
-    )  # fmt: skip
-    parser.add_argument("--out", help="run folder (default runs/<config name>)")
-    parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from last.pt")
-    parser.add_argument("--device", choices=("cpu", "cuda"), help="override train.device")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation")
-
-
-def run(args: argparse.Namespace) -> int:
-    """Entry point of `covermarl train`."""
-    overrides = list(args.overrides)
-    if args.device:
-        overrides.append(f"train.device={args.device}")
-    if args.resume:
-        out = Path(args.resume)
-        cfg_path = args.config or out / "config.yaml"
-    else:
-        if not args.config:
-            print("covermarl train: --config is required (or --resume DIR)")
-            return 2
-        cfg_path = args.config
-        out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
-    try:
-        config = load_experiment_config(cfg_path, overrides)
-        summary = train(
-            config,
-            out,
-            resume=bool(args.resume),
-            episodes=args.episodes,
-            progress=not args.no_progress,
-            final_eval=not args.no_final_eval,
-        )
-    except (ConfigError, CheckpointError, FileExistsError, NonFiniteLossError) as err:
-        print(f"covermarl train: {type(err).__name__}: {err}")
-        return 1
-    brief = {k: v for k, v in summary.items() if k != "final_eval"}
-    if summary["final_eval"] is not None:
-        brief["final_coverage_pct"] = summary["final_eval"]["summary"]["coverage_pct"]["mean"]
-    print(json.dumps(brief, indent=2, default=float))
-    return 0
+def _to_device(tree: Any, device: Any) -> Any:
+    """A recurrent state (None, a tensor, or tuples/lists of them) moved to `device`."""
+    if tree is None:
+        return None
+    if isinstance(tree, tuple | list):
+        return type(tree)(_to_device(x, device) for x in tree)
+    return tree.to(device)

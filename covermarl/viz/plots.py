@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from covermarl.io import atomic_path
 from covermarl.viz import palette
 
 Curve = tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -42,15 +41,8 @@ def figure_to_array(fig: Figure) -> np.ndarray:
 def save_figure(fig: Figure, path: str | Path) -> Path:
     """Write `fig` to `path` (format from the suffix) via a temporary file."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=p.suffix)
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, bbox_inches="tight")
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return p
 
 

@@ -1,4 +1,4 @@
-"""Episode animations: RGB frames of one env and GIFs, and the `covermarl render` command.
+"""Episode animations: RGB frames of one env and GIFs (drawn for `covermarl render`).
 
 A frame shows the grid with static obstacles (grey), the visit heat of free cells (blue,
 darker = more visits), dynamic obstacles (yellow squares), agents (coloured discs with their
@@ -7,20 +7,16 @@ ids; faded once their battery is empty), and the step and coverage % in the titl
 
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
 from matplotlib.patches import Circle, Rectangle
 
-from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.env.types import World
+from covermarl.io import atomic_path
 from covermarl.policy import Policy
 from covermarl.viz import palette
 from covermarl.viz.plots import figure_to_array, new_figure
@@ -132,15 +128,8 @@ def write_gif(frames: list[np.ndarray], out: str | Path, fps: float = 4.0) -> Pa
     if fps <= 0:
         raise ValueError(f"fps must be > 0, got {fps}")
     p = Path(out)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.stem}.", suffix=".gif")
-    os.close(fd)
-    try:
+    with atomic_path(p) as tmp:
         iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000.0 / fps, loop=0)
-        os.replace(tmp, p)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return p
 
 
@@ -152,43 +141,3 @@ def render_episode_gif(
 
 
 # ----------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of `covermarl render`."""
-    parser.add_argument(
-        "--policy", required=True, metavar="P", help="planner name or checkpoint path"
-    )
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
-    src.add_argument("--preset", metavar="NAME", help="a preset of configs/")
-    parser.add_argument(
-        "--seed", type=int, default=0, help="episode 0 of `covermarl evaluate --seed S`"
-    )
-    parser.add_argument("--out", required=True, metavar="FILE.gif", help="output GIF")
-    parser.add_argument("--fps", type=float, default=4.0, help="frames per second")
-    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
-    parser.add_argument(
-        "--sample",
-        action="store_true",
-        help="checkpoints sample their masked softmax instead of taking the argmax",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    """`covermarl render`: animate the first held-out episode of seed S."""
-    from covermarl.cli.policies import PolicySpecError, resolve_policy
-    from covermarl.evaluation.evaluate import load_env_config
-    from covermarl.evaluation.seeds import eval_seeds
-
-    try:
-        env_config = load_env_config(args.config, args.preset)
-        policy = resolve_policy(
-            args.policy, env_config, seed=args.seed, device=args.device, sample=args.sample
-        )
-    except (ConfigError, PolicySpecError, FileNotFoundError) as err:
-        print(f"covermarl render: error: {err}", file=sys.stderr)
-        return 2
-    env_seed = eval_seeds(args.seed, 1)[0]
-    frames = episode_frames(policy, env_config, env_seed)
-    path = write_gif(frames, args.out, fps=args.fps)
-    print(f"wrote {path} ({len(frames)} frames, env seed {env_seed})")
-    return 0

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from covermarl.algos.maddpg import MADDPG, Batch, Dims, NonFiniteLossError
+from covermarl.algos.maddpg import MADDPG, Batch, Dims, MADDPGConfig, NonFiniteLossError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
-from covermarl.training.config import AlgoConfig, CuriosityConfig, ModelConfig
+from covermarl.exploration.curiosity import CuriosityConfig
+from covermarl.models.config import ModelConfig
 
 torch.set_num_threads(1)
 
@@ -28,7 +29,7 @@ def make_learner(shared: bool = False, model: ModelConfig = SMALL_MLP, seed: int
                  curiosity: bool = False, **algo: float) -> MADDPG:  # fmt: skip
     """A tiny learner (PIL dims for MLP actors, ETR dims otherwise)."""
     dims = PIL_DIMS if model.actor == "mlp" else ETR_DIMS
-    cfg = AlgoConfig(share_parameters=shared, **algo)
+    cfg = MADDPGConfig(share_parameters=shared, **algo)
     return MADDPG(dims, cfg, model, CuriosityConfig(enabled=curiosity), seed=seed)
 
 
@@ -105,11 +106,11 @@ def test_terminated_agents_do_not_bootstrap_truncation_does() -> None:
     learner = make_learner()
     batch = make_batch(PIL_DIMS, b=16)
     batch.terminated[:] = True
-    m, _ = learner.update(batch)
+    m, _ = learner.train_step(batch)
     assert m["q_target_mean"] == pytest.approx(m["reward_mean"], abs=1e-6)  # y = r
     learner2 = make_learner()
     batch2 = make_batch(PIL_DIMS, b=16)  # not terminated (e.g. truncated): y = r + gamma Q'
-    m2, _ = learner2.update(batch2)
+    m2, _ = learner2.train_step(batch2)
     assert abs(m2["q_target_mean"] - m2["reward_mean"]) > 1e-4
 
 
@@ -118,7 +119,7 @@ def test_importance_weights_scale_the_critic_loss() -> None:
     zero = make_learner()
     before = params(zero.critics)
     batch.weights = torch.zeros(16)
-    m, _ = zero.update(batch)
+    m, _ = zero.train_step(batch)
     assert m["critic_loss"] == 0.0
     assert same(params(zero.critics), before)  # zero weights: no critic change
     one = make_learner()
@@ -131,7 +132,7 @@ def test_importance_weights_scale_the_critic_loss() -> None:
 def test_update_changes_actors_and_soft_updates_targets(shared: bool) -> None:
     learner = make_learner(shared, tau=0.01)
     a0, t0 = params(learner.actors), params(learner.target_actors)
-    _, td = learner.update(make_batch(PIL_DIMS))
+    _, td = learner.train_step(make_batch(PIL_DIMS))
     a1, t1 = params(learner.actors), params(learner.target_actors)
     assert not same(a0, a1)  # gradient reached the actor through the straight-through sample
     for x0, x1, y1 in zip(t0, t1, a1, strict=True):
@@ -146,10 +147,10 @@ def test_act_samples_only_allowed_actions() -> None:
     obs = core.reset(0)
     hidden = learner.initial_hidden(8)
     for _ in range(30):
-        actions, hidden = learner.act(obs, hidden, explore=True)
+        actions, hidden, _ = learner.act(obs, hidden, explore=True)
         assert np.take_along_axis(obs.mask, actions[..., None], -1).all()
         obs = core.step(actions).obs
-    greedy, _ = learner.act(obs, hidden, explore=False)
+    greedy, _, _ = learner.act(obs, hidden, explore=False)
     assert np.take_along_axis(obs.mask, greedy[..., None], -1).all()
 
 
@@ -182,7 +183,7 @@ def test_recurrent_burn_in_steps_carry_no_loss(shared: bool) -> None:
     results = []
     for b in (base, other):
         learner = make_learner(shared, model=LSTM)
-        m, td = learner.update(b)
+        m, td = learner.train_step(b)
         results.append((m, td, params(learner.actors), params(learner.critics)))
     (m1, td1, a1, c1), (m2, td2, a2, c2) = results
     assert td1.shape == (t - burn, 4)
@@ -195,8 +196,8 @@ def test_burn_in_observations_do_warm_the_lstm() -> None:
     base = make_batch(ETR_DIMS, t=4, b=4, burn_in=2)
     other = dataclasses.replace(base, grid=base.grid.clone())
     other.grid[:2] = 0
-    m1, _ = make_learner(model=LSTM).update(base)
-    m2, _ = make_learner(model=LSTM).update(other)
+    m1, _ = make_learner(model=LSTM).train_step(base)
+    m2, _ = make_learner(model=LSTM).train_step(other)
     assert m1["actor_loss"] != m2["actor_loss"]
 
 
@@ -208,12 +209,12 @@ def test_act_resets_hidden_state_at_episode_start(shared: bool) -> None:
     obs = core.reset(1)
     hidden = learner.initial_hidden(3)
     for _ in range(4):
-        actions, hidden = learner.act(obs, hidden, explore=False)
+        actions, hidden, _ = learner.act(obs, hidden, explore=False)
         obs = core.step(actions).obs
     assert hidden is not None and hidden[0].abs().sum() > 0
     obs.first[:] = [True, False, True]
-    _, h_cont = learner.act(obs, hidden, explore=False)
-    _, h_fresh = learner.act(obs, learner.initial_hidden(3), explore=False)
+    _, h_cont, _ = learner.act(obs, hidden, explore=False)
+    _, h_fresh, _ = learner.act(obs, learner.initial_hidden(3), explore=False)
     assert h_cont is not None and h_fresh is not None
     for rows_equal, i in ((True, 0), (False, 1), (True, 2)):
         assert torch.equal(h_cont[0][i], h_fresh[0][i]) is rows_equal
@@ -225,8 +226,8 @@ def test_state_dict_round_trip_gives_identical_updates() -> None:
     b = make_learner(model=LSTM, curiosity=True, seed=5)
     b.load_state_dict(a.state_dict())
     batch = make_batch(ETR_DIMS, t=3, b=4, burn_in=1, seed=2)
-    ma, _ = a.update(batch)
-    mb, _ = b.update(batch)
+    ma, _ = a.train_step(batch)
+    mb, _ = b.train_step(batch)
     assert ma == mb
     for name, net in a.networks().items():
         assert same(params(net), params(b.networks()[name])), name

@@ -9,8 +9,8 @@ import pytest
 
 from covermarl.config_io import ConfigError, configs_dir, load_yaml
 from covermarl.training.config import (
-    AlgoConfig,
     ExperimentConfig,
+    MADDPGConfig,
     ReplayConfig,
     load_experiment_config,
 )
@@ -83,7 +83,7 @@ def test_ablations_switch_one_component_each() -> None:
 
 
 def test_defaults_are_the_paper_values() -> None:
-    a, r = AlgoConfig(), ReplayConfig()
+    a, r = MADDPGConfig(), ReplayConfig()
     assert (a.gamma, a.tau, a.actor_lr, a.critic_lr) == (0.95, 0.01, 5e-4, 1e-3)
     assert (r.capacity, r.batch_size) == (100_000, 128)
 

@@ -101,10 +101,10 @@ def test_per_priorities_follow_td_errors(tmp_path: Path, recurrent: bool) -> Non
     cfg = tiny(**extra, train={"warmup_steps": 40})
     tr = Trainer(cfg, tmp_path, progress=False, tensorboard=False)
     while not tr.replay_ready:
-        tr.collector.step(tr._actions(tr.collector.obs))
+        tr.collect()
     tr.env_steps = 10**6  # policy actions
     captured: dict[str, Any] = {}
-    update, sample = tr.learner.update, tr.sampler.sample
+    update, sample = tr.learner.train_step, tr.sampler.sample
 
     def spy_update(b: Any) -> Any:
         m, td = update(b)
@@ -115,7 +115,7 @@ def test_per_priorities_follow_td_errors(tmp_path: Path, recurrent: bool) -> Non
         captured["sb"] = sample(n, rng)
         return captured["sb"]
 
-    tr.learner.update = spy_update  # type: ignore[method-assign]
+    tr.learner.train_step = spy_update  # type: ignore[method-assign]
     tr.sampler.sample = spy_sample
     tr.update_once()
     sb = captured["sb"]
