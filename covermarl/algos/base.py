@@ -23,10 +23,10 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from covermarl.buffers import Storage
-from covermarl.env.types import Observation
+from covermarl.env.types import Observation, World
 from covermarl.policy import Policy
 
-__all__ = ["IntrinsicFn", "Learner", "OffPolicyLearner", "Priorities"]
+__all__ = ["IntrinsicFn", "LearnedPolicy", "Learner", "OffPolicyLearner", "Priorities"]
 
 IntrinsicFn = Callable[[Observation, np.ndarray, Observation], np.ndarray]
 """(obs, actions (E,k), next_obs) -> intrinsic reward (E,k), for logging episode sums."""
@@ -112,3 +112,31 @@ class OffPolicyLearner(Learner, Protocol):
     def describe(self) -> str:
         """One run-log line naming the learner's components."""
         ...
+
+
+class LearnedPolicy:
+    """`covermarl.policy.Policy` over any learner's actors (decentralized execution).
+
+    Keeps the LSTM state of every env and agent between calls, zeroes an env's state where
+    `obs.first` is True, and starts fresh when the batch size changes. Greedy = masked argmax;
+    otherwise the learner's exploration samples (`learner.act(..., explore=True)`).
+    """
+
+    def __init__(self, learner: Learner, greedy: bool = True, name: str = "learner") -> None:
+        self.learner = learner
+        self.greedy = greedy
+        self.name = name
+        self._hidden: Any = None
+        self._n = -1
+
+    def reset(self) -> None:
+        """Forget every env's recurrent state."""
+        self._hidden, self._n = None, -1
+
+    def act(self, obs: Observation, world: World | None = None) -> np.ndarray:
+        """Actions (E,k) int64 inside `obs.mask`; `world` is not used (decentralized)."""
+        e = obs.grid.shape[0]
+        if e != self._n:
+            self._hidden, self._n = self.learner.initial_hidden(e), e
+        actions, self._hidden, _ = self.learner.act(obs, self._hidden, explore=not self.greedy)
+        return actions

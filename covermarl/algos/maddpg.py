@@ -45,7 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from covermarl.algos.base import IntrinsicFn, Priorities
+from covermarl.algos.base import IntrinsicFn, LearnedPolicy, Priorities
 from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_argmax
 from covermarl.buffers import (
     PrioritizedSampler,
@@ -58,7 +58,7 @@ from covermarl.buffers.config import ReplayConfig
 from covermarl.buffers.schema import ObsDims as Dims
 from covermarl.buffers.schema import obs_dims
 from covermarl.config_io import check as _check
-from covermarl.env.types import Observation, World
+from covermarl.env.types import Observation
 from covermarl.exploration.curiosity import CuriosityConfig, CuriosityModule
 from covermarl.models import ActorNet, CriticNet, build_actor, build_critic
 from covermarl.models.config import ModelConfig
@@ -721,34 +721,6 @@ class MADDPG:
     def policy(self, greedy: bool = True, name: str = "maddpg") -> LearnedPolicy:
         """A `Policy` over this learner's actors (greedy argmax by default)."""
         return LearnedPolicy(self, greedy=greedy, name=name)
-
-
-class LearnedPolicy:
-    """`covermarl.policy.Policy` over a MADDPG learner's actors (decentralized execution).
-
-    Keeps the LSTM state of every env and agent between calls, zeroes an env's state where
-    `obs.first` is True, and starts fresh when the batch size changes. Greedy = masked argmax;
-    otherwise Gumbel-softmax samples from the learner's generator.
-    """
-
-    def __init__(self, learner: MADDPG, greedy: bool = True, name: str = "maddpg") -> None:
-        self.learner = learner
-        self.greedy = greedy
-        self.name = name
-        self._hidden: AgentHidden = None
-        self._n = -1
-
-    def reset(self) -> None:
-        """Forget every env's recurrent state."""
-        self._hidden, self._n = None, -1
-
-    def act(self, obs: Observation, world: World | None = None) -> np.ndarray:
-        """Actions (E,k) int64 inside `obs.mask`; `world` is not used (decentralized)."""
-        e = obs.grid.shape[0]
-        if e != self._n:
-            self._hidden, self._n = self.learner.initial_hidden(e), e
-        actions, self._hidden, _ = self.learner.act(obs, self._hidden, explore=not self.greedy)
-        return actions
 
 
 def actor_networks(learner: MADDPG) -> list[ActorNet]:

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
-import json
-import platform
 import time
 
 import numpy as np
@@ -13,7 +10,7 @@ from covermarl.buffers.prioritized import PrioritizedSampler
 from covermarl.buffers.storage import Storage, check_positive_int
 from covermarl.buffers.uniform import UniformSampler
 
-__all__ = ["add_arguments", "bench_replay", "run"]
+__all__ = ["bench_replay"]
 
 _BENCH_ENVS = 100  # the storage is filled 100 envs per row so filling takes 1e3 adds, not 1e5
 
@@ -69,26 +66,6 @@ def bench_replay(
         "capacity": len(storage),
         "batch_size": batch_size,
     }
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of `covermarl bench replay`."""
-    parser.add_argument("--capacity", type=int, default=100_000, help="items stored")
-    parser.add_argument("--batch-size", type=int, default=128)
-    parser.add_argument("--repeats", type=int, default=200, help="timed calls (median)")
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
-
-
-def run(args: argparse.Namespace) -> int:
-    """`covermarl bench replay`: print PER sample/update microseconds per batch."""
-    result: dict[str, object] = dict(bench_replay(args.capacity, args.batch_size, args.repeats))
-    result["machine"] = f"{platform.processor() or platform.machine()}, {_cpu_count()} cores"
-    if args.json:
-        print(json.dumps(result))
-    else:
-        for key, value in result.items():
-            print(f"{key:>18}: {value}")
-    return 0
 
 
 def _cpu_count() -> int:

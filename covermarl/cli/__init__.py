@@ -17,15 +17,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "the main job on its defaults: train, evaluate, pictures",
     ),
     "train": ("covermarl.cli.train", "train a learner from a YAML config"),
-    "evaluate": ("covermarl.evaluation.evaluate", "held-out evaluation of a policy"),
+    "evaluate": ("covermarl.cli.evaluate", "held-out evaluation of a policy"),
     "render": ("covermarl.cli.render", "write an episode animation (GIF)"),
-    "sweep": ("covermarl.runs.sweep", "run (config x seed) trials locally or on Ray"),
-    "reproduce": ("covermarl.paper.table1", "reproduce the paper's Table 1"),
+    "sweep": ("covermarl.cli.sweep", "run (config x seed) trials locally or on Ray"),
+    "reproduce": ("covermarl.cli.reproduce", "reproduce the paper's Table 1"),
 }
 BENCHES: dict[str, tuple[str, str]] = {
     "env": ("covermarl.env.bench", "agent-steps/s of the batched core vs the PettingZoo loop"),
-    "replay": ("covermarl.buffers.bench", "sum-tree sample/update microseconds"),
-    "train": ("covermarl.training.bench", "env steps/s and updates/s of training"),
+    "replay": ("covermarl.cli.bench_replay", "sum-tree sample/update microseconds"),
+    "train": ("covermarl.cli.bench_train", "env steps/s and updates/s of training"),
 }
 
 

@@ -9,11 +9,8 @@ definitions are in docs/evaluation.md; `validate_report` checks a report's struc
 
 from __future__ import annotations
 
-import argparse
 import math
 import re
-import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +22,6 @@ from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
 from covermarl.evaluation import metrics as M
 from covermarl.evaluation.seeds import eval_seeds
-from covermarl.io import write_json_atomic
 from covermarl.policy import Policy
 
 SCHEMA_VERSION = 1
@@ -306,41 +302,6 @@ def reports_of(obj: Any) -> list[dict[str, Any]]:
     return items
 
 
-# ----------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of `covermarl evaluate`."""
-    parser.add_argument(
-        "--policy",
-        action="append",
-        required=True,
-        metavar="P",
-        help="planner name (random, greedy, frontier, darp) or checkpoint path; repeat to "
-        "compare several policies on the same episodes",
-    )
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
-    src.add_argument("--preset", metavar="NAME", help="a preset of configs/, e.g. paper-10x10")
-    parser.add_argument(
-        "--episodes", type=int, default=100, help="held-out episodes (default: %(default)s)"
-    )
-    parser.add_argument(
-        "--seed", type=int, default=0, help="base seed of the eval stream (default: %(default)s)"
-    )
-    parser.add_argument("--json", metavar="OUT", help="write the report(s) as JSON")
-    parser.add_argument("--plots", metavar="DIR", help="write heatmaps, curves and bars")
-    parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
-    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
-    parser.add_argument(
-        "--sample",
-        action="store_true",
-        help="checkpoints sample their masked softmax instead of taking the argmax",
-    )
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.add_argument(
-        "--markdown", action="store_true", help="print the table as Markdown with 95%% CIs"
-    )
-
-
 def load_env_config(config: str | None, preset: str | None) -> EnvConfig:
     """The env config of `--config FILE` (its `env` section, or the whole mapping when it
     has none) or `--preset NAME`."""
@@ -455,47 +416,3 @@ def write_plots(reports: Sequence[dict[str, Any]], out_dir: str | Path) -> list[
     for metric in ("coverage_pct", "steps_to_100", "overlap_ratio"):
         written.append(plots.policy_bars(reports, metric, out / f"bars_{metric}.png"))
     return written
-
-
-def run(args: argparse.Namespace) -> int:
-    """`covermarl evaluate`: evaluate each `--policy` on the same held-out episodes."""
-    from covermarl.cli.policies import PolicySpecError, resolve_policy
-
-    try:
-        env_config = load_env_config(args.config, args.preset)
-        reports = []
-        seen: dict[str, int] = {}
-        for spec in args.policy:
-            policy = resolve_policy(
-                spec, env_config, seed=args.seed, device=args.device, sample=args.sample
-            )
-            label = f"{spec}:sampled" if policy.name.endswith(":sampled") else spec
-            seen[label] = seen.get(label, 0) + 1
-            name = label if seen[label] == 1 else f"{label}#{seen[label]}"
-            t0 = time.perf_counter()
-            rep = evaluate_policy(
-                policy,
-                env_config,
-                args.episodes,
-                seed=args.seed,
-                num_envs=args.num_envs,
-                progress=not args.no_progress,
-                policy_name=name,
-                record_visits=args.plots is not None,
-            )
-            print(
-                f"{name}: {args.episodes} episodes in {time.perf_counter() - t0:.1f} s",
-                file=sys.stderr,
-            )
-            reports.append(rep)
-    except (ConfigError, PolicySpecError, FileNotFoundError) as err:
-        print(f"covermarl evaluate: error: {err}", file=sys.stderr)
-        return 2
-    print(format_markdown(reports) if args.markdown else format_table(reports))
-    if args.json:
-        payload = reports[0] if len(reports) == 1 else {"reports": reports}
-        print(f"wrote {write_json_atomic(args.json, payload, indent=1)}")
-    if args.plots:
-        for p in write_plots(reports, args.plots):
-            print(f"wrote {p}")
-    return 0

@@ -29,6 +29,7 @@ import numpy as np
 
 from covermarl.env.types import REWARD_TERMS
 from covermarl.evaluation.stats import mean_ci, mean_ci_columns
+from covermarl.planners.darp import makespan_lower_bound
 
 THRESHOLDS = (90, 95, 100)
 """Coverage levels (%) whose makespan is reported as `steps_to_<X>`."""
@@ -147,7 +148,7 @@ def lower_bound_steps(free_cells: int, n_agents: int) -> int:
     """Makespan lower bound ceil((free - k) / k) for full coverage (0 if k >= free)."""
     if n_agents < 1 or free_cells < 1:
         raise ValueError(f"need n_agents >= 1 and free_cells >= 1, got {n_agents}, {free_cells}")
-    return max(0, -(-(free_cells - n_agents) // n_agents))
+    return makespan_lower_bound(free_cells, n_agents)
 
 
 def revisits(traj: Trajectory) -> int:

@@ -28,13 +28,10 @@ cores; its numbers mean nothing.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import math
 import platform
-import shlex
-import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -45,11 +42,11 @@ import numpy as np
 
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
+from covermarl.evaluation.metrics import lower_bound_steps
 from covermarl.io import write_json_atomic, write_text_atomic
+from covermarl.planners import PLANNERS
 from covermarl.runs.aggregate import Stat, format_stat, stat_of
 from covermarl.runs.sweep import (
-    ENGINES,
-    SweepError,
     SweepResult,
     run_sweep,
     train_trial,
@@ -66,9 +63,6 @@ PAPER: dict[str, dict[str, float]] = {
 
 METHOD_LABELS = {"maddpg_pil": "MADDPG (PIL)", "ours_etr": "Our approach (ETR)"}
 """Row names of the two Table 1 families."""
-
-PLANNERS: tuple[str, ...] = ("random", "frontier", "greedy", "darp")
-"""Classical planners evaluated on the same maps."""
 
 HELDOUT_FILE = "heldout.json"
 """The held-out evaluation report each reproduce trial writes into its run folder."""
@@ -98,6 +92,16 @@ QUICK_OVERRIDES: tuple[str, ...] = (
 
 QUICK_EVAL_EPISODES = 2
 """`--quick`: held-out episodes per setting."""
+
+
+@dataclass(frozen=True)
+class Table1Result:
+    """What `reproduce_table1` made: the table's path and how many trials failed."""
+
+    path: Path
+    """`<out>/table1.md`."""
+    failed: int
+    """Failed training and planner trials (the command exits 1 when > 0)."""
 
 
 class ReproduceError(RuntimeError):
@@ -573,8 +577,9 @@ def reproduce_table1(
     progress: bool = True,
     command: str | None = None,
     settings: Sequence[str] | None = None,
-) -> Path:
-    """Run the whole Table 1 reproduction into `out_dir`; returns the path of table1.md.
+) -> Table1Result:
+    """Run the whole Table 1 reproduction into `out_dir`; returns table1.md's path and the
+    number of failed trials (from the sweep results).
 
     seeds: training seeds 0..seeds-1 per config (default 3; quick: 1). episodes: overrides
     `train.episodes`.
@@ -640,8 +645,7 @@ def reproduce_table1(
         recs = [r for r in planner_sweep.records if r["config"] == p.stem]
         planners[s][name] = method_result(f"planner: {name}", recs, across="episodes")
     lower_bounds = {
-        s: math.ceil((envs[s].free_cell_count() - envs[s].n_agents) / envs[s].n_agents)
-        for s in settings
+        s: lower_bound_steps(envs[s].free_cell_count(), envs[s].n_agents) for s in settings
     }
     figures: dict[str, list[str]] = {}
     for s in settings:
@@ -675,7 +679,7 @@ def reproduce_table1(
     text = render_table1(learned, planners, lower_bounds, header, figures, sampled)
     path = out / "table1.md"
     write_text_atomic(path, text)
-    return path
+    return Table1Result(path, n_failed)
 
 
 def _trial_seconds(*sweeps: SweepResult) -> float:
@@ -738,85 +742,3 @@ def _yaml(obj: Any) -> str:
 
 
 # --------------------------------------------------------------------------- CLI
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of `covermarl reproduce`."""
-    parser.add_argument("target", choices=["table1"], help="what to reproduce")
-    parser.add_argument(
-        "--seeds", type=int, default=None, help="training seeds per config (3; --quick: 1)"
-    )
-    parser.add_argument("--episodes", type=int, default=None, help="train.episodes override")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="held-out episodes")
-    parser.add_argument(
-        "--eval-seed",
-        type=int,
-        default=1,
-        help="base seed of the table's held-out maps (must differ from the configs' eval.seed)",
-    )
-    parser.add_argument("--engine", choices=ENGINES, default="local")
-    parser.add_argument("--address", default=None, help="Ray address (else RAY_ADDRESS)")
-    parser.add_argument("--workers", type=int, default=None, help="local pool size")
-    parser.add_argument("--out", default="runs/table1", help="output folder")
-    parser.add_argument("--quick", action="store_true", help="smoke budget: minutes on 2 cores")
-    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    parser.add_argument("--paper-dir", default=None, help="folder of the paper configs")
-    parser.add_argument(
-        "--settings", nargs="+", default=None, choices=SETTINGS, help="only these columns"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
-
-
-def command_line(args: argparse.Namespace) -> str:
-    """The `covermarl reproduce ...` command equivalent to `args` (for the table's header)."""
-    parts = ["covermarl", "reproduce", args.target]
-    for flag, value in (
-        ("--seeds", args.seeds),
-        ("--episodes", args.episodes),
-        ("--eval-episodes", args.eval_episodes),
-        ("--eval-seed", args.eval_seed if args.eval_seed != 1 else None),
-        ("--engine", args.engine if args.engine != "local" else None),
-        ("--address", args.address),
-        ("--workers", args.workers),
-        ("--out", args.out),
-        ("--paper-dir", args.paper_dir),
-    ):
-        if value is not None:
-            parts += [flag, str(value)]
-    if args.settings:
-        parts += ["--settings", *args.settings]
-    if args.quick:
-        parts.append("--quick")
-    for item in args.overrides:
-        parts += ["--set", item]
-    return " ".join(shlex.quote(p) for p in parts)
-
-
-def run(args: argparse.Namespace) -> int:
-    """`covermarl reproduce table1`; prints the table. 1 if a trial failed, 2 on bad input."""
-    quick = bool(args.quick)
-    eval_episodes = args.eval_episodes or (QUICK_EVAL_EPISODES if quick else 50)
-    try:
-        path = reproduce_table1(
-            args.out,
-            seeds=args.seeds,
-            episodes=args.episodes,
-            eval_episodes=eval_episodes,
-            eval_seed=args.eval_seed,
-            engine=args.engine,
-            workers=args.workers,
-            address=args.address,
-            quick=quick,
-            overrides=args.overrides,
-            paper_dir=args.paper_dir,
-            progress=not args.no_progress,
-            command=command_line(args),
-            settings=args.settings,
-        )
-    except (ReproduceError, SweepError, ConfigError) as err:
-        print(f"covermarl reproduce: {err}", file=sys.stderr)
-        return 2
-    text = path.read_text()
-    print(text, end="")
-    print(f"written: {path}")
-    return 1 if "trial(s) failed" in text else 0

@@ -99,7 +99,7 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
     pytest.importorskip("covermarl.planners", reason="planners")
     paper = _fake_paper_dir(tmp_path / "paper")
     out = tmp_path / "table1"
-    path = reproduce_table1(
+    result = reproduce_table1(
         out,
         quick=True,
         paper_dir=paper,
@@ -108,6 +108,8 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
         progress=False,
         overrides=["train.warmup_steps=8"],
     )
+    path = result.path
+    assert result.failed == 0
     text = path.read_text()
     main = _first_table(text, "## Coverage % on held-out maps (Table 1)")
     labels = [r[0] for r in main]

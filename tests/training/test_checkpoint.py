@@ -201,3 +201,29 @@ def test_resume_without_replay_refills_and_keeps_beta(tmp_path: Path) -> None:
     tr.restore(tmp_path / "run" / "last.pt")
     assert len(tr.storage) == 0 and not tr.replay_ready
     assert tr.sampler.step == data["sampler"]["step"] > 0
+
+
+def test_checkpoints_record_the_learner_and_old_maddpg_files_still_load(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    run_train(tiny(), out, episodes=4)
+    data = torch.load(out / "last.pt", weights_only=False)
+    assert (data["kind"], data["learner_name"]) == ("covermarl", "maddpg")
+    # a checkpoint from before the registry: old kind, no learner name, no algo.name
+    old = dict(data, kind="covermarl-maddpg")
+    del old["learner_name"]
+    old["config"] = {**data["config"], "algo": dict(data["config"]["algo"])}
+    del old["config"]["algo"]["name"]
+    torch.save(old, tmp_path / "old.pt")
+    assert read_checkpoint(tmp_path / "old.pt")["learner_name"] == "maddpg"
+    core = CoverageCore(tiny().env, num_envs=2)
+    obs = core.reset([1, 3])
+    a = load_policy(tmp_path / "old.pt")[0].act(obs, core.world)
+    b = load_policy(out / "last.pt")[0].act(obs, core.world)
+    assert np.array_equal(a, b)
+    # a learner the registry does not know, or a name that contradicts the config
+    torch.save(dict(data, learner_name="mappo"), tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match="holds a 'mappo' learner but its config names"):
+        read_checkpoint(tmp_path / "other.pt")
+    torch.save(dict(data, kind="something-else"), tmp_path / "foreign.pt")
+    with pytest.raises(CheckpointError, match="not a covermarl checkpoint"):
+        read_checkpoint(tmp_path / "foreign.pt")
