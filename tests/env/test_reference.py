@@ -1,6 +1,7 @@
-"""The batched fast paths against a slow, literal reading of the rules (one env, Python
-loops), on crowded maps where conflicts, chains and obstacle interactions are frequent; and
-checkpoints that continue the exact episode stream."""
+"""The batched fast paths against the slow, literal reading of the rules
+(`covermarl.env.reference`, one env, Python loops), on crowded maps where conflicts, chains
+and obstacle interactions are frequent; and checkpoints that continue the exact episode
+stream."""
 
 from __future__ import annotations
 
@@ -10,61 +11,7 @@ from test_invariants import random_actions
 
 from covermarl.env import CoverageCore, EnvConfig
 from covermarl.env.core import dynamic_choices
-from covermarl.env.types import ACTION_DELTAS
-
-NOOP = 4
-
-
-def reference_step(
-    static: np.ndarray,
-    agents: list[tuple[int, int]],
-    dyn: list[tuple[int, int]],
-    alive: list[bool],
-    actions: list[int],
-    choices: list[int],
-) -> tuple[list[tuple[int, int]], list[tuple[int, int]], list[bool], list[bool]]:
-    """One step of the rules as the issue words them -> (agents, dyn, moved, collided)."""
-    h, w = static.shape
-    dyn = list(dyn)
-    for j, c in enumerate(choices):  # obstacles first, in index order
-        if c == NOOP:
-            continue
-        r, col = dyn[j][0] + ACTION_DELTAS[c][0], dyn[j][1] + ACTION_DELTAS[c][1]
-        free = 0 <= r < h and 0 <= col < w and not static[r, col]
-        if free and (r, col) not in agents and (r, col) not in dyn:
-            dyn[j] = (int(r), int(col))
-    k = len(agents)
-    attempted = [alive[i] and actions[i] != NOOP for i in range(k)]
-    target = [
-        (agents[i][0] + ACTION_DELTAS[actions[i]][0], agents[i][1] + ACTION_DELTAS[actions[i]][1])
-        if attempted[i]
-        else agents[i]
-        for i in range(k)
-    ]
-    fail = [attempted[i] and target[i] in dyn for i in range(k)]
-    while True:
-        still = [attempted[i] and not fail[i] for i in range(k)]
-        new_fail = []
-        for i in range(k):
-            if not still[i]:
-                continue
-            stayer = any(target[i] == agents[j] and not still[j] for j in range(k) if j != i)
-            contested = any(target[i] == target[j] and still[j] for j in range(i))
-            swap = any(
-                target[i] == agents[j] and target[j] == agents[i] and still[j]
-                for j in range(k)
-                if j != i
-            )
-            if stayer or contested or swap:
-                new_fail.append(i)
-        if not new_fail:
-            break
-        for i in new_fail:
-            fail[i] = True
-    moved = [attempted[i] and not fail[i] for i in range(k)]
-    collided = [attempted[i] and fail[i] for i in range(k)]
-    after = [tuple(int(v) for v in target[i]) if moved[i] else agents[i] for i in range(k)]
-    return after, dyn, moved, collided  # type: ignore[return-value]
+from covermarl.env.reference import reference_step
 
 
 @pytest.mark.parametrize(
