@@ -28,9 +28,10 @@ COMPATIBILITY_FIELDS = ("n_agents", "observation", "window")
 
 
 def planner_names() -> tuple[str, ...]:
-    """The planner names `covermarl.planners.PLANNERS` offers (empty if none yet)."""
-    planners = importlib.import_module("covermarl.planners")
-    return tuple(getattr(planners, "PLANNERS", ()))
+    """The planner names of `covermarl.planners.PLANNERS`."""
+    from covermarl.planners import PLANNERS
+
+    return tuple(PLANNERS)
 
 
 def check_compatible(trained: EnvConfig, target: EnvConfig, where: str = "checkpoint") -> None:
@@ -70,10 +71,9 @@ def resolve_policy(
         )
     # imported here: the checkpoint module loads torch
     checkpoint = importlib.import_module("covermarl.training.checkpoint")
-    unreadable = getattr(checkpoint, "CheckpointError", ())  # its error type, when defined
     try:
         policy, trained = checkpoint.load_policy(path, device=device, greedy=not sample)
-    except unreadable as err:
+    except checkpoint.CheckpointError as err:
         raise PolicySpecError(f"cannot load checkpoint {spec}: {err}") from err
     check_compatible(trained, env_config, where=f"checkpoint {spec}")
     return policy

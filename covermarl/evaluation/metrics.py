@@ -20,7 +20,6 @@ Definitions (all documented in docs/evaluation.md):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -28,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from covermarl.env.types import REWARD_TERMS
-from covermarl.evaluation.stats import mean_ci, mean_ci_columns
+from covermarl.evaluation.stats import mean_ci, mean_ci_columns, none_if_nan
 from covermarl.planners.darp import makespan_lower_bound
 
 THRESHOLDS = (90, 95, 100)
@@ -201,18 +200,14 @@ def episode_metrics(traj: Trajectory) -> dict[str, Any]:
     return out
 
 
-def _none_if_nan(x: float) -> float | None:
-    return None if math.isnan(x) else float(x)
-
-
 def summary_entry(values: Sequence[float | None]) -> dict[str, Any]:
     """`{"mean", "ci95": [low, high], "n"}` over the non-None values, plus `censored` (the
     number of None values). Undefined numbers (no values, or n = 1 bounds) are None."""
     defined = [float(v) for v in values if v is not None]
     mean, low, high = mean_ci(defined)
     return {
-        "mean": _none_if_nan(mean),
-        "ci95": [_none_if_nan(low), _none_if_nan(high)],
+        "mean": none_if_nan(mean),
+        "ci95": [none_if_nan(low), none_if_nan(high)],
         "n": len(defined),
         "censored": len(values) - len(defined),
     }
@@ -235,6 +230,6 @@ def coverage_curve_summary(trajs: Sequence[Trajectory], horizon: int) -> dict[st
     curves = np.stack([coverage_pct_curve(t, horizon) for t in trajs])  # (n, T+1)
     mean, low, high = mean_ci_columns(curves)
     return {
-        "mean": [_none_if_nan(v) for v in mean],
-        "ci95": [[_none_if_nan(v) for v in low], [_none_if_nan(v) for v in high]],
+        "mean": [none_if_nan(v) for v in mean],
+        "ci95": [[none_if_nan(v) for v in low], [none_if_nan(v) for v in high]],
     }

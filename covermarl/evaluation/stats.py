@@ -73,3 +73,8 @@ def mean_ci_columns(
         return mean, nan, nan.copy()
     half = t_halfwidth(x.std(0, ddof=1), n, confidence)
     return mean, mean - half, mean + half
+
+
+def none_if_nan(x: float) -> float | None:
+    """`x` as a float, or None when it is NaN (JSON has no NaN: undefined numbers are null)."""
+    return None if math.isnan(x) else float(x)

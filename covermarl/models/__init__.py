@@ -12,12 +12,13 @@ critics ``"mlp"`` (PIL), ``"cnn"`` (ETR).
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 from torch import nn
 
 from covermarl.models.cnn_critic import CNNCritic
 from covermarl.models.cnn_lstm_actor import CNNLSTMActor, reset_hidden
+from covermarl.models.config import ACTOR_KINDS, CRITIC_KINDS, ActorKind, CriticKind
 from covermarl.models.mlp import (
     ActorNet,
     CriticNet,
@@ -45,11 +46,6 @@ __all__ = [
     "normalise_state_grid",
     "reset_hidden",
 ]
-
-ActorKind = Literal["mlp", "cnn_lstm", "cnn"]
-CriticKind = Literal["mlp", "cnn"]
-ACTOR_KINDS: tuple[str, ...] = ("mlp", "cnn_lstm", "cnn")
-CRITIC_KINDS: tuple[str, ...] = ("mlp", "cnn")
 
 
 def build_actor(

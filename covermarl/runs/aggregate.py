@@ -21,7 +21,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from covermarl.evaluation.stats import CONFIDENCE, mean_ci
+from covermarl.evaluation.stats import CONFIDENCE, mean_ci, none_if_nan
 
 KEY_METRICS: tuple[str, ...] = (
     "coverage_pct",
@@ -56,8 +56,8 @@ class Stat:
     def to_json(self) -> dict[str, Any]:
         """`{"mean", "ci95": [low, high], "n"}` with NaN written as null."""
         return {
-            "mean": _none_if_nan(self.mean),
-            "ci95": [_none_if_nan(self.low), _none_if_nan(self.high)],
+            "mean": none_if_nan(self.mean),
+            "ci95": [none_if_nan(self.low), none_if_nan(self.high)],
             "n": self.n,
         }
 
@@ -74,10 +74,6 @@ class AggregateRow:
     """Trials of this config that failed."""
     stats: Mapping[str, Stat]
     """Metric name -> statistic over the finished seeds."""
-
-
-def _none_if_nan(x: float) -> float | None:
-    return None if math.isnan(x) else x
 
 
 def _number(value: Any) -> float | None:
