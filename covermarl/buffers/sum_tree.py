@@ -7,12 +7,7 @@ its C++ extension), the OpenAI-baselines / Dopamine trees loop in Python per ite
 cpprb brings its own buffer. Sixty lines of NumPy that descend the tree level by level for the
 whole batch do the job with no dependency.
 
-Measured (``python -c "from covermarl.buffers.bench import bench_replay;
-print(bench_replay())"``, 2-core Intel Xeon CPU, NumPy 2.4.6): with 1e5 stored items and
-batches of 128, a prioritized ``sample`` takes about 95 µs and ``update_priorities`` about
-120 µs per batch, validation included (medians of 200 calls; up to 1.5x more while other jobs
-share the cores); a uniform sample takes about 11 µs. The level loop dominates: 17 levels of
-a few fancy-indexing operations each.
+Speed: docs/training.md ("Prioritized replay").
 
 Layout: ``P = next power of two >= capacity`` leaves live at array positions ``[P, 2P)``; node
 ``n`` has children ``2n`` and ``2n + 1``; the root is node 1. Unused leaves hold 0 and can

@@ -75,7 +75,7 @@ class TrainConfig:
     """Torch device of the learner."""
     torch_threads: int = 1
     """torch.set_num_threads for the run (0 = torch's default). 1 is fastest for these small
-    networks on a 2-core machine (measured: 8 ms vs 80 ms per update with 2 threads)."""
+    networks on a 2-core machine (docs/training.md, "Throughput")."""
     log_every: int = 50
     """Write update metrics (losses, Q, entropy) every this many updates."""
 
