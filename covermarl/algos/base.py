@@ -26,13 +26,24 @@ from covermarl.buffers import Storage
 from covermarl.env.types import Observation, World
 from covermarl.policy import Policy
 
-__all__ = ["IntrinsicFn", "LearnedPolicy", "Learner", "OffPolicyLearner", "Priorities"]
+__all__ = [
+    "IntrinsicFn",
+    "LearnedPolicy",
+    "Learner",
+    "NonFiniteLossError",
+    "OffPolicyLearner",
+    "Priorities",
+]
 
 IntrinsicFn = Callable[[Observation, np.ndarray, Observation], np.ndarray]
 """(obs, actions (E,k), next_obs) -> intrinsic reward (E,k), for logging episode sums."""
 
 Priorities = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(t_idx, e_idx, priority) of the sampled items, for `Sampler.update_priorities`."""
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A training loss became NaN or infinite; the message names the loss and the update."""
 
 
 @runtime_checkable

@@ -45,7 +45,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from covermarl.algos.base import IntrinsicFn, LearnedPolicy, Priorities
+from covermarl.algos.base import IntrinsicFn, LearnedPolicy, NonFiniteLossError, Priorities
 from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_argmax
 from covermarl.buffers import (
     PrioritizedSampler,
@@ -115,10 +115,6 @@ class MADDPGConfig:
         )
         _check(self.gumbel_tau > 0, f"algo.gumbel_tau must be > 0, got {self.gumbel_tau}")
         _check(self.logit_reg >= 0, f"algo.logit_reg must be >= 0, got {self.logit_reg}")
-
-
-class NonFiniteLossError(FloatingPointError):
-    """A training loss became NaN or infinite; the message names the loss and the update."""
 
 
 @dataclass

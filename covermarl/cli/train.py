@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from covermarl.algos.maddpg import NonFiniteLossError
+from covermarl.algos.base import NonFiniteLossError
 from covermarl.training.checkpoint import CheckpointError
 from covermarl.training.config import ConfigError, load_experiment_config
 from covermarl.training.off_policy import train

@@ -26,8 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from covermarl.algos.base import OffPolicyLearner
-from covermarl.algos.maddpg import NonFiniteLossError
+from covermarl.algos.base import NonFiniteLossError, OffPolicyLearner
 from covermarl.buffers import Storage
 from covermarl.buffers.schema import transition_specs
 from covermarl.env.core import CoverageCore
