@@ -16,10 +16,20 @@ One update (:meth:`MADDPG.update`) on a replayed batch:
 5. curiosity module (own Adam) on the batch;
 6. soft target updates ``theta' <- theta' + tau (theta - theta')``.
 
-Per-agent networks (``share_parameters=False``, the paper) are looped over; shared networks
-(``True``) run all agents as one batch of ``B * k`` rows with an agent-id one-hot input.
-Per-agent losses are summed (each network gets exactly its own gradient); with shared
-networks they are averaged over agents (same learning-rate scale as one agent).
+Per-agent networks (``share_parameters=False``, the paper) are stacked ensembles
+(`covermarl.models.ensemble`): all k actors, or all k critics, run in one batched pass (grouped
+convolutions, batched matmuls), never a Python loop over agents; shared networks (``True``)
+run all agents as one batch of ``B * k`` rows with an agent-id one-hot input. Per-agent
+losses are summed (each network gets exactly its own gradient); with shared networks they
+are averaged over agents (same learning-rate scale as one agent). Each pass is done once per
+batch: the target critics once on the next states, the actor-loss critic pass once for all
+agents with the critics frozen (no parameter gradients; the state part of its first layer
+without gradient at all), the curiosity features once for ``o`` and ``o'`` together (loss
+and reward from the same pass; in sequence windows ``o'_t`` is not recomputed where it is
+``o_{t+1}``).
+
+``precision="bf16"`` (an option; the default is float32) runs the network passes under
+`torch.autocast` bfloat16; parameters, optimizer state and losses stay float32.
 
 Recurrent actors (``cnn_lstm``) train on windows ``(T, B)`` of ``burn_in + seq_len``
 consecutive steps of one env (R2D2): the burn-in steps run the LSTM without gradient and
@@ -36,7 +46,8 @@ names the loss, so the parameters stay those of the last good update.
 from __future__ import annotations
 
 import copy
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
@@ -59,10 +70,12 @@ from covermarl.buffers.schema import ObsDims as Dims
 from covermarl.buffers.schema import obs_dims
 from covermarl.config_io import check as _check
 from covermarl.env.types import Observation
-from covermarl.exploration.curiosity import CuriosityConfig, CuriosityModule
-from covermarl.models import ActorNet, CriticNet, build_actor, build_critic
+from covermarl.exploration.curiosity import CuriosityConfig, CuriosityLoss, CuriosityModule
+from covermarl.models import build_actor, build_critic
 from covermarl.models.config import ModelConfig
-from covermarl.models.mlp import Hidden
+from covermarl.models.ensemble import ActorEnsemble, CriticEnsemble
+from covermarl.models.ensemble_state import load_optimizer_state, stacked_state
+from covermarl.models.stacked import clip_grad_norm_stacked
 from covermarl.policy import random_allowed_actions
 
 __all__ = [
@@ -160,30 +173,15 @@ def _flat2(x: torch.Tensor) -> torch.Tensor:
     return x.reshape(x.shape[0] * x.shape[1], *x.shape[2:])
 
 
-def _agent_hidden(hidden: AgentHidden, i: int) -> Hidden:
-    """Agent i's (h, c) rows (N,H) of a per-agent hidden state (N,k,H), or None."""
-    return None if hidden is None else (hidden[0][:, i], hidden[1][:, i])
-
-
-def _stack_agents(
-    results: list[tuple[torch.Tensor, Hidden]], dim: int
-) -> tuple[torch.Tensor, AgentHidden]:
-    """Per-agent (logits, hidden) -> logits stacked on `dim`, hidden stacked on axis 1."""
-    logits = torch.stack([r[0] for r in results], dim)
-    hs = [r[1] for r in results if r[1] is not None]
-    if not hs:
-        return logits, None
-    return logits, (torch.stack([h[0] for h in hs], 1), torch.stack([h[1] for h in hs], 1))
-
-
-def _actor(nets: nn.ModuleList, i: int) -> ActorNet:
-    net = nets[i]
-    assert isinstance(net, ActorNet)
-    return net
-
-
 def _params(modules: Iterable[nn.Module]) -> list[nn.Parameter]:
     return [p for m in modules for p in m.parameters()]
+
+
+def _adam(params: Iterable[nn.Parameter], lr: float, device: torch.device) -> torch.optim.Adam:
+    """Adam with the fused kernel where torch has one (CPU and CUDA): one kernel for all
+    parameters instead of a dozen elementwise ops per tensor; same update rule."""
+    fused = device.type in ("cpu", "cuda")
+    return torch.optim.Adam(params, lr=lr, fused=fused)
 
 
 class MADDPG:
@@ -202,6 +200,8 @@ class MADDPG:
             random stream unchanged.
         replay: replay settings (sampler kind, batch size, windows); default `ReplayConfig()`.
         warmup_steps: transitions collected with uniformly random allowed actions first.
+        precision: ``"fp32"`` (default) or ``"bf16"`` (network passes under bfloat16
+            autocast, see the module docstring).
     """
 
     name: ClassVar[str] = "maddpg"
@@ -218,6 +218,7 @@ class MADDPG:
         seed: int = 0,
         replay: ReplayConfig | None = None,
         warmup_steps: int = 0,
+        precision: Literal["fp32", "bf16"] = "fp32",
     ) -> None:
         self.dims, self.algo, self.model = dims, algo, model
         self.replay = replay if replay is not None else ReplayConfig()
@@ -225,19 +226,28 @@ class MADDPG:
         self._last_td: np.ndarray | None = None
         self.curiosity_cfg = curiosity if curiosity is not None else CuriosityConfig()
         self.device = torch.device(device)
+        if precision not in ("fp32", "bf16"):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+        self.precision = precision
         self.k = dims.n_agents
         self.shared = algo.share_parameters
         n_nets = 1 if self.shared else self.k
         ids = self.k if self.shared else 0
-        actor_kw: dict[str, Any] = {"hidden": model.actor_hidden} if model.actor == "mlp" else {}
+        actor_kw: dict[str, Any] = (
+            {"hidden": model.actor_hidden}
+            if model.actor == "mlp"
+            else {"conv2_stride": model.actor_conv2_stride}
+        )
         critic_kw: dict[str, Any] = {"hidden": model.critic_hidden} if model.critic == "mlp" else {}
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.actors = nn.ModuleList(
+            # single networks define the architecture and the initialisation; the learner
+            # runs their stacked ensembles (same numbers, one pass for all agents)
+            actors = [
                 build_actor(model.actor, dims.grid_shape, dims.vector_dim, ids, **actor_kw)
                 for _ in range(n_nets)
-            ).to(self.device)
-            self.critics = nn.ModuleList(
+            ]
+            critics = [
                 build_critic(
                     model.critic,
                     dims.state_shape,
@@ -247,13 +257,16 @@ class MADDPG:
                     **critic_kw,
                 )
                 for _ in range(n_nets)
-            ).to(self.device)
+            ]
+        self.n_nets = n_nets
+        self.actors = ActorEnsemble(actors, self.k).to(self.device)
+        self.critics = CriticEnsemble(critics, self.k).to(self.device)
         self.target_actors = copy.deepcopy(self.actors)
         self.target_critics = copy.deepcopy(self.critics)
         for p in _params([self.target_actors, self.target_critics]):
             p.requires_grad_(False)
-        self.actor_optim = torch.optim.Adam(self.actors.parameters(), lr=algo.actor_lr)
-        self.critic_optim = torch.optim.Adam(self.critics.parameters(), lr=algo.critic_lr)
+        self.actor_optim = _adam(self.actors.parameters(), algo.actor_lr, self.device)
+        self.critic_optim = _adam(self.critics.parameters(), algo.critic_lr, self.device)
         self.recurrent = model.recurrent
         self.curiosity: CuriosityModule | None = None
         self.curiosity_optim: torch.optim.Optimizer | None = None
@@ -271,15 +284,25 @@ class MADDPG:
                     normalise_features=c.normalise_features,
                     normalise_reward=c.normalise_reward,
                 ).to(self.device)
-            self.curiosity_optim = torch.optim.Adam(self.curiosity.parameters(), lr=c.lr)
+            self.curiosity_optim = _adam(self.curiosity.parameters(), c.lr, self.device)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(seed)
         self.updates = 0
+        self.stage_hook: Callable[[str], None] | None = None
+        """Called with a stage name as each stage of `update` ends (`covermarl bench train
+        --stages` times them); None = no calls."""
+
+    def mark_stage(self, name: str) -> None:
+        """Report the end of stage `name` to `stage_hook` (if set)."""
+        if self.stage_hook is not None:
+            self.stage_hook(name)
 
     # ------------------------------------------------------------------ network passes
-    def _agent_ids(self, n: int) -> torch.Tensor:
-        """(n * k,) agent ids for rows laid out (n, k) row-major."""
-        return torch.arange(self.k, device=self.device).repeat(n)
+    def _amp(self, on: bool = True) -> AbstractContextManager[Any]:
+        """bfloat16 autocast for ``precision="bf16"`` (and `on`), else a no-op context."""
+        return torch.autocast(
+            self.device.type, dtype=torch.bfloat16, enabled=on and self.precision == "bf16"
+        )
 
     def actor_forward(
         self,
@@ -287,21 +310,19 @@ class MADDPG:
         vector: torch.Tensor,
         hidden: AgentHidden = None,
         target: bool = False,
+        amp: bool = True,
     ) -> tuple[torch.Tensor, AgentHidden]:
-        """One step of every agent's actor.
+        """One step of every agent's actor, all agents in one pass.
 
         grid (N,k,C,z,z), vector (N,k,V), hidden (h, c) each (N,k,H) or None ->
-        logits (N,k,A), new hidden (N,k,H) or None.
+        logits (N,k,A) float32, new hidden (N,k,H) or None. `amp=False`: float32 even with
+        ``precision="bf16"`` (acting: a few rows per call, where casting the weights to
+        bfloat16 costs more than it saves).
         """
         nets = self.target_actors if target else self.actors
-        n, k = grid.shape[:2]
-        if self.shared:
-            h = None if hidden is None else (_flat2(hidden[0]), _flat2(hidden[1]))
-            logits, h_new = nets[0](_flat2(grid), _flat2(vector), h, self._agent_ids(n))
-            out_h = None if h_new is None else (h_new[0].view(n, k, -1), h_new[1].view(n, k, -1))
-            return logits.view(n, k, -1), out_h
-        steps = [nets[i](grid[:, i], vector[:, i], _agent_hidden(hidden, i)) for i in range(k)]
-        return _stack_agents(steps, dim=1)
+        with self._amp(amp):
+            logits, h = nets(grid, vector, hidden)
+        return logits.float(), None if h is None else (h[0].float(), h[1].float())
 
     def actor_sequence(
         self,
@@ -317,22 +338,9 @@ class MADDPG:
         logits (T,N,k,A), hidden after the last step.
         """
         nets = self.target_actors if target else self.actors
-        t, n, k = grid.shape[:3]
-        if self.shared:
-            g = grid.reshape(t, n * k, *grid.shape[3:])
-            v = vector.reshape(t, n * k, vector.shape[-1])
-            f = first[:, :, None].expand(t, n, k).reshape(t, n * k)
-            h0 = None if hidden0 is None else (_flat2(hidden0[0]), _flat2(hidden0[1]))
-            logits, h = _actor(nets, 0).forward_sequence(g, v, f, h0, self._agent_ids(n))
-            out_h = None if h is None else (h[0].view(n, k, -1), h[1].view(n, k, -1))
-            return logits.view(t, n, k, -1), out_h
-        runs = [
-            _actor(nets, i).forward_sequence(
-                grid[:, :, i], vector[:, :, i], first, _agent_hidden(hidden0, i)
-            )
-            for i in range(k)
-        ]
-        return _stack_agents(runs, dim=2)
+        with self._amp():
+            logits, h = nets.forward_sequence(grid, vector, first, hidden0)
+        return logits.float(), None if h is None else (h[0].float(), h[1].float())
 
     def critic_forward(
         self,
@@ -340,30 +348,27 @@ class MADDPG:
         state_vector: torch.Tensor,
         joints: torch.Tensor,
         target: bool = False,
+        frozen: bool = False,
     ) -> torch.Tensor:
-        """Q of every agent's critic.
+        """Q of every agent's critic, all critics in one pass.
 
         state_grid (N,5,H,W), state_vector (N,S), joints (N,k,k*A) (critic i scores
-        joints[:, i]) -> Q (N,k).
+        joints[:, i]) -> Q (N,k) float32. `frozen`: no parameter gradients (the state part
+        without any gradient); gradients still reach `joints`.
         """
         nets = self.target_critics if target else self.critics
-        n = state_grid.shape[0]
-        if self.shared:
-            sg = state_grid.unsqueeze(1).expand(n, self.k, *state_grid.shape[1:])
-            sv = state_vector.unsqueeze(1).expand(n, self.k, state_vector.shape[-1])
-            q = nets[0](_flat2(sg), _flat2(sv), _flat2(joints), self._agent_ids(n))
-            return q.view(n, self.k)
-        return torch.cat(
-            [nets[i](state_grid, state_vector, joints[:, i]) for i in range(self.k)], 1
-        )
+        with self._amp():
+            if frozen:
+                with torch.no_grad():
+                    enc = nets.encode(state_grid, state_vector, frozen=True)
+                q = nets.score(enc, state_vector, joints, frozen=True)
+            else:
+                q = nets(state_grid, state_vector, joints)
+        return q.float()
 
     def initial_hidden(self, n: int) -> AgentHidden:
         """Zero LSTM state (h, c) each (n, k, H), or None for stateless actors."""
-        h = _actor(self.actors, 0).initial_hidden(n, self.device)
-        if h is None:
-            return None
-        zeros = torch.zeros(n, self.k, h[0].shape[-1], device=self.device)
-        return zeros, zeros.clone()
+        return self.actors.initial_hidden(n, self.device)
 
     # ------------------------------------------------------------------ acting
     @torch.no_grad()
@@ -380,13 +385,15 @@ class MADDPG:
         The hidden rows of envs whose `obs.first` is set are zeroed first.
         """
         dev = self.device
+        nb = dev.type == "cuda"
         if hidden is not None:
-            keep = torch.from_numpy(~obs.first).to(dev, torch.float32)[:, None, None]
+            keep = torch.from_numpy(~obs.first).to(dev, torch.float32, non_blocking=nb)
+            keep = keep[:, None, None]
             hidden = (hidden[0] * keep, hidden[1] * keep)
-        grid = torch.from_numpy(obs.grid).to(dev)
-        vector = torch.from_numpy(obs.vector).to(dev)
-        mask = torch.from_numpy(obs.mask).to(dev)
-        logits, hidden = self.actor_forward(grid, vector, hidden)
+        grid = torch.from_numpy(obs.grid).to(dev, non_blocking=nb)
+        vector = torch.from_numpy(obs.vector).to(dev, non_blocking=nb)
+        mask = torch.from_numpy(obs.mask).to(dev, non_blocking=nb)
+        logits, hidden = self.actor_forward(grid, vector, hidden, amp=False)
         if explore:
             onehot = gumbel_softmax_st(logits, mask, self.algo.gumbel_tau, self.generator)
         else:
@@ -394,6 +401,39 @@ class MADDPG:
         return onehot.argmax(-1).cpu().numpy().astype(np.int64), hidden, {}
 
     # ------------------------------------------------------------------ the update
+    def _curiosity_pass(self, b: Batch, s: int) -> tuple[torch.Tensor, CuriosityLoss] | None:
+        """Intrinsic reward ``(N, k)`` and the curiosity loss of the loss-carrying steps, from
+        one feature pass over ``o`` and ``o'``.
+
+        In a sequence window ``o'_t == o_{t+1}`` except across an episode start or a replay
+        seam; those rows are found by comparing the stored observations, and only they get
+        their own feature pass (on CPU; on other devices every ``o'`` is encoded, which
+        avoids a host sync).
+        """
+        assert self.curiosity is not None
+        grid, vector = b.grid[s:], b.vector[s:]  # (T',B,k,...)
+        nxt_grid, nxt_vector = b.next_grid[s:], b.next_vector[s:]
+        tl, bsz, k = grid.shape[:3]
+        rows = tl * bsz * k
+        next_from = None
+        if tl > 1 and self.device.type == "cpu":
+            same = (nxt_grid[:-1] == grid[1:]).flatten(3).all(-1)
+            same &= (nxt_vector[:-1] == vector[1:]).all(-1)  # (T'-1,B,k)
+            succ = torch.arange(bsz * k, rows, device=self.device).view(tl - 1, bsz, k)
+            next_from = torch.full((tl, bsz, k), -1, dtype=torch.int64, device=self.device)
+            next_from[:-1] = torch.where(same, succ, -1)
+            next_from = next_from.reshape(rows)
+
+        def flat(x: torch.Tensor) -> torch.Tensor:
+            return x.reshape(rows, *x.shape[3:])
+
+        with self._amp():
+            r_int, closs = self.curiosity.reward_and_loss(
+                flat(grid), flat(vector), flat(b.action[s:]), flat(nxt_grid), flat(nxt_vector),
+                next_from=next_from,
+            )  # fmt: skip
+        return r_int.float().view(tl * bsz, k), closs
+
     def update(self, batch: Batch) -> dict[str, float]:
         """`train_step(batch)`'s metrics; its TD errors are kept for `priorities(batch)`."""
         metrics, self._last_td = self.train_step(batch)
@@ -412,6 +452,10 @@ class MADDPG:
         Raises:
             NonFiniteLossError: a loss is NaN/inf (no optimizer step was taken for it).
         """
+        with self._amp():  # one region: bf16 weight copies are made once per update
+            return self._update(b)
+
+    def _update(self, b: Batch) -> tuple[dict[str, float], np.ndarray]:
         algo, k, s = self.algo, self.k, b.burn_in
         a_dim = self.dims.n_actions
         t_len, bsz = b.first.shape
@@ -428,15 +472,14 @@ class MADDPG:
         weights = b.weights[None, :].expand(tl, bsz).reshape(n, 1)  # (N,1)
         metrics: dict[str, float] = {}
 
-        # 1. rewards (+ curiosity on the replayed transitions)
+        # 1. rewards (+ curiosity on the replayed transitions; its loss from the same pass)
         reward = _flat2(b.reward[s:])  # (N,k)
-        if self.curiosity is not None:
-            r_int = self.curiosity.intrinsic_reward(
-                _flat2(grid), _flat2(vector), action.reshape(-1),
-                _flat2(nxt_grid), _flat2(nxt_vector),
-            ).view(n, k)  # fmt: skip
+        cur = self._curiosity_pass(b, s) if self.curiosity is not None else None
+        if cur is not None:
+            r_int = cur[0]
             reward = reward + self.curiosity_cfg.alpha_curiosity * r_int
             metrics["intrinsic_reward"] = float(r_int.mean())
+        self.mark_stage("curiosity_forward")
 
         # 2. TD target from the target actors (argmax on next obs and next masks)
         with torch.no_grad():
@@ -451,6 +494,7 @@ class MADDPG:
             nxt_a = onehot_argmax(nxt_logits, nxt_mask).reshape(n, 1, k * a_dim)
             q_next = self.critic_forward(nxt_sg, nxt_sv, nxt_a.expand(n, k, k * a_dim), True)
             y = reward + algo.gamma * (1.0 - terminated) * q_next  # (N,k)
+        self.mark_stage("targets")
 
         # 3. critic loss, IS-weighted
         a_onehot = F.one_hot(action, a_dim).to(torch.float32)  # (N,k,A)
@@ -460,12 +504,16 @@ class MADDPG:
         per_agent_critic = (weights * td.pow(2)).mean(0)  # (k,)
         critic_loss = per_agent_critic.mean() if self.shared else per_agent_critic.sum()
         self._check_finite("critic_loss", critic_loss)
+        self.mark_stage("critic_forward")
         self.critic_optim.zero_grad(set_to_none=True)
         critic_loss.backward()
+        self.mark_stage("critic_backward")
         self._clip(self.critics)
         self.critic_optim.step()
+        self.mark_stage("critic_step")
 
-        # 4. actor loss: own action from pi_i (straight-through), others replayed
+        # 4. actor loss: own action from pi_i (straight-through), others replayed; the
+        # (updated) critics are frozen in this pass: only the actors get gradients
         if self.recurrent:
             h0 = None
             if s > 0:
@@ -478,25 +526,28 @@ class MADDPG:
         a_pi = gumbel_softmax_st(logits, mask, algo.gumbel_tau, self.generator)  # (N,k,A)
         eye = torch.eye(k, dtype=torch.bool, device=self.device)[None, :, :, None]  # (1,i,j,1)
         joints = torch.where(eye, a_pi[:, None], a_onehot[:, None])  # (N,i,j,A)
-        q_pi = self.critic_forward(state_grid, state_vector, joints.reshape(n, k, k * a_dim))
+        q_pi = self.critic_forward(
+            state_grid, state_vector, joints.reshape(n, k, k * a_dim), frozen=True
+        )
         per_agent_actor = -q_pi.mean(0) + algo.logit_reg * logits.pow(2).mean((0, 2))  # (k,)
         actor_loss = per_agent_actor.mean() if self.shared else per_agent_actor.sum()
         self._check_finite("actor_loss", actor_loss)
+        self.mark_stage("actor_forward")
         self.actor_optim.zero_grad(set_to_none=True)
         actor_loss.backward()
+        self.mark_stage("actor_backward")
         self._clip(self.actors)
         self.actor_optim.step()
+        self.mark_stage("actor_step")
 
-        # 5. curiosity module on the same batch, own optimizer
-        if self.curiosity is not None and self.curiosity_optim is not None:
-            closs = self.curiosity.loss(
-                _flat2(grid), _flat2(vector), action.reshape(-1),
-                _flat2(nxt_grid), _flat2(nxt_vector),
-            )  # fmt: skip
+        # 5. curiosity module on the same batch (loss from step 1's pass), own optimizer
+        if cur is not None and self.curiosity_optim is not None:
+            closs = cur[1]
             self._check_finite("curiosity_loss", closs.total)
             self.curiosity_optim.zero_grad(set_to_none=True)
             closs.total.backward()
             self.curiosity_optim.step()
+            self.mark_stage("curiosity_backward_step")
             metrics["curiosity_loss"] = float(closs.total.detach())
             metrics["curiosity_forward"] = float(closs.forward.detach())
             metrics["curiosity_inverse"] = float(closs.inverse.detach())
@@ -507,6 +558,7 @@ class MADDPG:
             for online, tgt in pairs:
                 torch._foreach_lerp_(list(tgt.parameters()), list(online.parameters()), algo.tau)
         self.updates += 1
+        self.mark_stage("soft_update")
 
         td_abs = td.detach().abs().mean(1).view(tl, bsz)  # (T',B) mean over agents
         with torch.no_grad():
@@ -520,7 +572,9 @@ class MADDPG:
             td_abs=float(td_abs.mean()),
             reward_mean=float(reward.mean()),
         )
-        return metrics, td_abs.cpu().numpy().astype(np.float64)
+        out = td_abs.cpu().numpy().astype(np.float64)
+        self.mark_stage("metrics")
+        return metrics, out
 
     def _check_finite(self, name: str, value: torch.Tensor) -> None:
         if not bool(torch.isfinite(value)):
@@ -529,15 +583,18 @@ class MADDPG:
                 f"before the optimizer step (the last checkpoint is the last good state)"
             )
 
-    def _clip(self, nets: nn.ModuleList) -> None:
+    def _clip(self, nets: nn.Module) -> None:
+        """Clip each network's gradient norm on its own (each agent's slice of the stack)."""
         if self.algo.grad_clip is None:
             return
-        for net in nets:
-            torch.nn.utils.clip_grad_norm_(net.parameters(), self.algo.grad_clip)
+        clip_grad_norm_stacked(nets.parameters(), self.algo.grad_clip, self.n_nets)
 
     # ------------------------------------------------------------------ state
     def state_dict(self) -> dict[str, Any]:
-        """Networks, targets, optimizers, curiosity, Gumbel generator and update count."""
+        """Networks, targets, optimizers, curiosity, Gumbel generator and update count.
+
+        Networks are stored stacked (each parameter with a leading network axis).
+        """
         state: dict[str, Any] = {
             "actors": self.actors.state_dict(),
             "critics": self.critics.state_dict(),
@@ -553,30 +610,40 @@ class MADDPG:
             state["curiosity_optim"] = self.curiosity_optim.state_dict()
         return state
 
+    def _stacked(self, state: Mapping[str, torch.Tensor], what: str) -> Mapping[str, torch.Tensor]:
+        kind = "shared" if self.shared else "per-agent"
+        return stacked_state(state, self.n_nets, f"checkpoint {what}", kind)
+
     def load_state_dict(self, state: Mapping[str, Any], actors_only: bool = False) -> None:
         """Restore `state_dict()` (strict). `actors_only` loads just the actors (policies).
 
+        Checkpoints written before the stacked ensembles (one state dict entry per network,
+        ``"0.conv.0.weight"``) are converted: parameters and Adam moments are stacked.
+
         Raises:
-            KeyError / RuntimeError / ValueError: missing entries or mismatched shapes.
+            KeyError / RuntimeError / ValueError: missing entries, mismatched shapes, or a
+            network count that does not match this learner.
         """
-        self.actors.load_state_dict(state["actors"])
+        self.actors.load_state_dict(self._stacked(state["actors"], "actors"))
         if actors_only:  # an evaluation policy: no critics, targets or optimizers needed
             self.actors.eval()
             return
         # optimizers keep the given tensors as their state: copy so nothing is shared
         state = copy.deepcopy(dict(state))
-        self.critics.load_state_dict(state["critics"])
-        self.target_actors.load_state_dict(state["target_actors"])
-        self.target_critics.load_state_dict(state["target_critics"])
-        self.actor_optim.load_state_dict(state["actor_optim"])
-        self.critic_optim.load_state_dict(state["critic_optim"])
+        self.critics.load_state_dict(self._stacked(state["critics"], "critics"))
+        self.target_actors.load_state_dict(self._stacked(state["target_actors"], "actors"))
+        self.target_critics.load_state_dict(self._stacked(state["target_critics"], "critics"))
+        load_optimizer_state(self.actor_optim, state["actor_optim"], state["actors"], self.actors)
+        load_optimizer_state(
+            self.critic_optim, state["critic_optim"], state["critics"], self.critics
+        )
         self.generator.set_state(state["generator"])
         self.updates = int(state["updates"])
         if (self.curiosity is None) != ("curiosity" not in state):
             raise ValueError("checkpoint and config disagree on curiosity.enabled")
         if self.curiosity is not None and self.curiosity_optim is not None:
             self.curiosity.load_state_dict(state["curiosity"])
-            self.curiosity_optim.load_state_dict(state["curiosity_optim"])
+            load_optimizer_state(self.curiosity_optim, state["curiosity_optim"])
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -592,6 +659,7 @@ class MADDPG:
             seed=config.train.seed,
             replay=config.replay,
             warmup_steps=config.train.warmup_steps,
+            precision=config.train.precision,
         )
 
     def describe(self) -> str:
@@ -638,22 +706,34 @@ class MADDPG:
     def sample(self, sampler: Any, rng: np.random.Generator) -> Batch:
         """Draw `batch_items` from `sampler` and turn them into tensors (time first)."""
         sb = sampler.sample(self.batch_items, rng)
+        self.mark_stage("sample")
         data = sampler.storage.gather(sb.t_idx, sb.e_idx)
-        dev, seq = self.device, self.recurrent
+        self.mark_stage("gather")
+        seq = self.recurrent
 
         def t(x: np.ndarray) -> torch.Tensor:
             a = torch.from_numpy(x)
             a = a.transpose(0, 1) if seq else a.unsqueeze(0)  # (T, B, ...)
-            return a.to(dev)
+            return self._to_device(a)
 
         burn = sampler.burn_in if seq else 0
         if seq:
             assert not sb.loss_mask[:, :burn].any() and sb.loss_mask[:, burn:].all()
         fields = {k: t(data[k]) for k in _BATCH_KEYS}
         fields["action"] = fields["action"].to(torch.int64)
-        return Batch(
-            **fields, weights=torch.from_numpy(sb.weights).to(dev), burn_in=burn, sample=sb
-        )
+        batch = Batch(
+            **fields, weights=self._to_device(torch.from_numpy(sb.weights)), burn_in=burn,
+            sample=sb,
+        )  # fmt: skip
+        self.mark_stage("to_device")
+        return batch
+
+    def _to_device(self, x: torch.Tensor) -> torch.Tensor:
+        """CPU: as is. CUDA: a page-locked staging copy, then an asynchronous copy (the
+        update queues behind it without a host wait)."""
+        if self.device.type == "cuda":
+            x = x.contiguous().pin_memory()
+        return x.to(self.device, non_blocking=True)  # a no-op on CPU
 
     def priorities(self, batch: Batch) -> Priorities | None:
         """PER priorities from the last update's |TD|: per transition the mean over agents,
@@ -717,13 +797,3 @@ class MADDPG:
     def policy(self, greedy: bool = True, name: str = "maddpg") -> LearnedPolicy:
         """A `Policy` over this learner's actors (greedy argmax by default)."""
         return LearnedPolicy(self, greedy=greedy, name=name)
-
-
-def actor_networks(learner: MADDPG) -> list[ActorNet]:
-    """The online actors (1 when shared, else k)."""
-    return [a for a in learner.actors if isinstance(a, ActorNet)]
-
-
-def critic_networks(learner: MADDPG) -> list[CriticNet]:
-    """The online critics (1 when shared, else k)."""
-    return [c for c in learner.critics if isinstance(c, CriticNet)]

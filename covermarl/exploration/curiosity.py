@@ -184,8 +184,13 @@ class CuriosityModule(nn.Module):
     def features(self, grid: torch.Tensor, vector: torch.Tensor) -> torch.Tensor:
         """phi(o): ``grid (B,C,z,z)`` raw codes, ``vector (B,V)`` -> ``(B, embed_dim)``."""
         check_obs(grid, vector, self.grid_shape, self.vector_dim)
-        x = torch.cat([self.conv(normalise_obs_grid(grid)), vector.to(torch.float32)], dim=1)
-        phi: torch.Tensor = self.embed(x)
+        # channels_last: oneDNN's fast layout; the embedding is applied to the conv features
+        # and the vector separately (same as on their concatenation, without copying it)
+        x = normalise_obs_grid(grid).contiguous(memory_format=torch.channels_last)
+        feats = self.conv(x)
+        w, n_conv = self.embed.weight, feats.shape[1]
+        phi: torch.Tensor = torch.addmm(self.embed.bias, feats, w[:, :n_conv].t())
+        phi = torch.addmm(phi, vector.to(phi.dtype), w[:, n_conv:].t())
         if self.normalise_features:
             phi = F.normalize(phi, dim=1)
         return phi
@@ -217,9 +222,9 @@ class CuriosityModule(nn.Module):
                 f"{tuple(next_vector.shape)} must equal grid/vector shapes "
                 f"{tuple(grid.shape)}, {tuple(vector.shape)}"
             )
-        phi = self.features(grid, vector)
-        phi_next = self.features(next_grid, next_vector)
         a = self._action_one_hot(action, b)
+        phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
+        phi, phi_next = phi_all[:b], phi_all[b:]
         # Detached: the forward loss trains the forward model only (see module docstring).
         pred = self.forward_model(torch.cat([phi.detach(), a], dim=1))
         err = (phi_next.detach() - pred).pow(2).sum(dim=1)
@@ -261,6 +266,65 @@ class CuriosityModule(nn.Module):
         fwd = err.mean()
         inv = F.cross_entropy(inv_logits, a)
         return CuriosityLoss(total=fwd + self.inverse_weight * inv, forward=fwd, inverse=inv)
+
+    def reward_and_loss(
+        self,
+        grid: torch.Tensor,
+        vector: torch.Tensor,
+        action: torch.Tensor,
+        next_grid: torch.Tensor,
+        next_vector: torch.Tensor,
+        next_from: torch.Tensor | None = None,
+        update_stats: bool = True,
+    ) -> tuple[torch.Tensor, CuriosityLoss]:
+        """:meth:`intrinsic_reward` and :meth:`loss` of one batch from one feature pass.
+
+        The features of ``o`` and ``o'`` are computed together (one convolution call); the
+        reward is the detached forward error of the same pass (equal to
+        :meth:`intrinsic_reward` before the module is stepped).
+
+        Args:
+            grid, vector, action, next_grid, next_vector: as in :meth:`loss`, ``B`` rows.
+            next_from: optional ``(B,)`` int64; where ``>= 0``, row b's next observation is
+                the observation of row ``next_from[b]`` and is not encoded again.
+            update_stats: fold the raw errors into the running reward statistics.
+
+        Returns:
+            reward ``(B,)`` (no gradient) and the :class:`CuriosityLoss`.
+        """
+        b = grid.shape[0]
+        if next_grid.shape != grid.shape or next_vector.shape != vector.shape:
+            raise ValueError(
+                f"next_grid/next_vector shapes {tuple(next_grid.shape)}, "
+                f"{tuple(next_vector.shape)} must equal grid/vector shapes "
+                f"{tuple(grid.shape)}, {tuple(vector.shape)}"
+            )
+        a = self._action_one_hot(action, b)
+        if next_from is None:
+            phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
+            phi, phi_next = phi_all[:b], phi_all[b:]
+        else:
+            if next_from.shape != (b,):
+                raise ValueError(f"next_from must be ({b},), got {tuple(next_from.shape)}")
+            own = (next_from < 0).nonzero().squeeze(1)  # rows whose o' is encoded
+            phi_all = self.features(
+                torch.cat([grid, next_grid[own]]), torch.cat([vector, next_vector[own]])
+            )
+            idx = next_from.clone()
+            idx[own] = b + torch.arange(own.numel(), device=idx.device)
+            phi, phi_next = phi_all[:b], phi_all[idx]
+        pred = self.forward_model(torch.cat([phi.detach(), a], dim=1))
+        err = (phi_next.detach() - pred).pow(2).sum(dim=1)
+        inv_logits = self.inverse_model(torch.cat([phi, phi_next], dim=1))
+        fwd = err.mean()
+        inv = F.cross_entropy(inv_logits.float(), action.to(torch.int64))
+        loss = CuriosityLoss(total=fwd + self.inverse_weight * inv, forward=fwd, inverse=inv)
+        reward = err.detach().float()
+        if self.normalise_reward:
+            if update_stats:
+                self.reward_stats.update(reward)
+            reward = (reward / self.reward_stats.std.to(reward.dtype)).to(torch.float32)
+        return reward, loss
 
     @torch.no_grad()
     def intrinsic_reward(

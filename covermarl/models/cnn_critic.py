@@ -87,6 +87,7 @@ class CNNCritic(CriticNet):
         # Output side of a 3x3, stride-2, padding-1 conv is ceil(side / 2).
         ph = min((height + 1) // 2, pool_cap)
         pw = min((width + 1) // 2, pool_cap)
+        self.pooled_shape = (ph, pw)
         self.conv = nn.Sequential(
             nn.Conv2d(state_channels, c1, kernel_size=3, stride=1, padding=1),
             nn.ReLU(),

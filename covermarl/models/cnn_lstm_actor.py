@@ -58,6 +58,8 @@ class CNNLSTMActor(ActorNet):
         lstm_input: width of the Linear layer feeding the LSTM.
         lstm_hidden: LSTM units.
         fc: widths of the FC head after the LSTM.
+        conv2_stride: stride of the second conv (1 = the paper; 2 halves each side of its
+            output, about 3x fewer multiply-adds on a 17x17 window: a speed option).
     """
 
     def __init__(
@@ -71,6 +73,7 @@ class CNNLSTMActor(ActorNet):
         lstm_input: int = 128,
         lstm_hidden: int = 64,
         fc: Sequence[int] = (256, 128),
+        conv2_stride: int = 1,
     ) -> None:
         super().__init__()
         if len(grid_shape) != 3 or grid_shape[0] not in (1, 3) or grid_shape[1] < 1:
@@ -91,15 +94,18 @@ class CNNLSTMActor(ActorNet):
         self.lstm_hidden = lstm_hidden
         c, z, _ = self.grid_shape
         c1, c2 = conv_channels
+        if conv2_stride not in (1, 2):
+            raise ValueError(f"conv2_stride must be 1 or 2, got {conv2_stride}")
+        z2 = (z - 1) // conv2_stride + 1  # output side of the second conv (padding 1)
         self.conv = nn.Sequential(
             nn.Conv2d(c, c1, kernel_size=3, stride=1, padding=1),
             nn.ReLU(),
-            nn.Conv2d(c1, c2, kernel_size=3, stride=1, padding=1),
+            nn.Conv2d(c1, c2, kernel_size=3, stride=conv2_stride, padding=1),
             nn.ReLU(),
             nn.Flatten(),
         )
         self.pre = nn.Sequential(
-            nn.Linear(c2 * z * z + vector_dim + n_agent_ids, lstm_input), nn.ReLU()
+            nn.Linear(c2 * z2 * z2 + vector_dim + n_agent_ids, lstm_input), nn.ReLU()
         )
         self.lstm: nn.LSTMCell | None
         self.core: nn.Sequential | None

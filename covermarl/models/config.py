@@ -36,11 +36,19 @@ class ModelConfig:
     """Hidden widths of the MLP actor (two hidden layers = the paper's three layers)."""
     critic_hidden: tuple[int, ...] = (256, 256, 128)
     """Hidden widths of the MLP critic (three hidden layers = the paper's four layers)."""
+    actor_conv2_stride: int = 1
+    """Stride of the CNN actor's second conv: 1 = the paper (default); 2 = a speed option
+    (each side of its output halved, ~3x fewer multiply-adds in the actor on 17x17 windows;
+    measured effect: docs/training.md)."""
 
     def __post_init__(self) -> None:
         _check(
             all(h > 0 for h in (*self.actor_hidden, *self.critic_hidden)),
             "model hidden widths must be > 0",
+        )
+        _check(
+            self.actor_conv2_stride in (1, 2),
+            f"model.actor_conv2_stride must be 1 or 2, got {self.actor_conv2_stride}",
         )
 
     @property

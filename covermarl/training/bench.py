@@ -1,33 +1,61 @@
-"""`covermarl bench train`: environment steps/s and updates/s of training, two variants.
+"""`covermarl bench train`: environment steps/s and updates/s of training, per variant.
 
-For the given config, once with per-agent networks (`algo.share_parameters: false`, the
-paper) and once with shared networks (`true`), in the same process:
+For the given config, with per-agent networks (`algo.share_parameters: false`, the paper)
+and with shared networks (`true`), in the same process (`--variants` picks):
 
 * `env_steps_per_s`: transitions per second of collection (actor forward with Gumbel
-  exploration, batched core step, replay write), `train.num_envs` envs at a time;
-* `updates_per_s`: MADDPG updates per second (sample, gather, update, PER priorities);
+  exploration, batched core step, replay write, the logged curiosity reward),
+  `train.num_envs` envs at a time;
+* `updates_per_s`, `update_s`: MADDPG updates per second and seconds per update (sample,
+  gather, update, PER priorities);
 * `est_train_s`: the wall time the config's schedule would take at these rates,
   `T / env_steps_per_s + U / updates_per_s` with `T = episodes * max_steps` transitions and
-  `U` the schedule's update count (evaluation excluded).
+  `U` the schedule's update count (evaluation excluded);
+* with `--stages`: `stages_ms`, milliseconds per update in each stage (sample, gather,
+  to_device, curiosity_forward, targets, critic_forward/backward/step,
+  actor_forward/backward/step, curiosity_backward_step, soft_update, metrics, priorities),
+  from a second timed pass of `--updates` updates;
+* with `--naive PATH`: the naive per-agent reference (`shared/bench/naive_maddpg.py`, run
+  as `python PATH H W k z` in a subprocess just before and just after the per-agent update
+  timing; its seconds per update are averaged) and `naive_ratio = naive_s / update_s`, so
+  the comparison is made within one run on a machine whose load changes.
 
-JSON (`--json`): `{"config", "num_envs", "updates_per_step", "episodes", "variants":
-{"per_agent": {...}, "shared": {...}}}`, each variant with the keys above.
+JSON (`--json`): `{"config", "num_envs", "updates_per_step", "episodes", "torch_threads",
+"precision", "variants": {"per_agent": {...}, "shared": {...}}}`.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 import tempfile
 import time
+from collections import defaultdict
 from typing import Any
+
+import numpy as np
 
 from covermarl.policy import random_allowed_actions
 from covermarl.training.config import ExperimentConfig
 
-__all__ = ["bench_train"]
+__all__ = ["bench_train", "run_naive"]
 
 
-def _bench_variant(config: ExperimentConfig, updates: int, steps: int) -> dict[str, float]:
+def run_naive(path: str, config: ExperimentConfig, reps: int = 3) -> float:
+    """Median seconds per update of the naive reference script at `config`'s sizes."""
+    env = config.env
+    cmd = [sys.executable, path, str(env.height), str(env.width), str(env.n_agents),
+           str(env.window), str(reps)]  # fmt: skip
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return float(out.strip().splitlines()[-1])
+
+
+def _bench_variant(
+    config: ExperimentConfig, updates: int, steps: int, stages: bool, naive: str | None
+) -> dict[str, Any]:
+    import torch
+
     from covermarl.training.off_policy import Trainer
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -38,34 +66,87 @@ def _bench_variant(config: ExperimentConfig, updates: int, steps: int) -> dict[s
             tr.collector.step(random_allowed_actions(tr.collector.obs.mask, tr.rng))
         tr.env_steps = config.train.warmup_steps  # act with the actors from now on
         fn = tr.learner.intrinsic_fn()
+        cuda = tr.learner.device.type == "cuda"
+
+        def sync() -> None:
+            if cuda:
+                torch.cuda.synchronize()
+
+        tr.collect(fn)  # first call allocates
         t0 = time.perf_counter()
         for _ in range(steps):
             tr.collect(fn)
+        sync()
         env_sps = steps * e / (time.perf_counter() - t0)
         tr.update_once()  # first call allocates
+        naive_s = [run_naive(naive, config)] if naive else []
+        sync()
         t0 = time.perf_counter()
         for _ in range(updates):
             tr.update_once()
-        ups = updates / (time.perf_counter() - t0)
+        sync()
+        update_s = (time.perf_counter() - t0) / updates
+        if naive:
+            naive_s.append(run_naive(naive, config))
+        out: dict[str, Any] = {}
+        if stages:
+            totals: dict[str, float] = defaultdict(float)
+            last = [0.0]
+
+            def hook(name: str) -> None:
+                sync()
+                now = time.perf_counter()
+                totals[name] += now - last[0]
+                last[0] = now
+
+            learner: Any = tr.learner
+            if not hasattr(learner, "stage_hook"):
+                raise ValueError(f"stages: learner {learner.name!r} does not report stages")
+            learner.stage_hook = hook
+            for _ in range(updates):
+                last[0] = time.perf_counter()
+                tr.update_once()
+            learner.stage_hook = None
+            out["stages_ms"] = {k: 1e3 * v / updates for k, v in totals.items()}
         expected_updates = tr.expected_updates()
     total = config.train.episodes * config.env.max_steps
-    return {
-        "env_steps_per_s": env_sps,
-        "updates_per_s": ups,
-        "schedule_updates": float(expected_updates),
-        "est_train_s": total / env_sps + expected_updates / ups,
-    }
+    out.update(
+        env_steps_per_s=env_sps,
+        updates_per_s=1.0 / update_s,
+        update_s=update_s,
+        schedule_updates=float(expected_updates),
+        est_train_s=total / env_sps + expected_updates / (1.0 / update_s),
+    )
+    if naive_s:
+        out["naive_s"] = float(np.mean(naive_s))
+        out["naive_runs_s"] = naive_s
+        out["naive_ratio"] = out["naive_s"] / update_s
+    return out
 
 
-def bench_train(config: ExperimentConfig, updates: int = 200, steps: int = 200) -> dict[str, Any]:
-    """Measure both parameter-sharing variants of `config` (see the module docstring)."""
+def bench_train(
+    config: ExperimentConfig,
+    updates: int = 200,
+    steps: int = 200,
+    variants: tuple[str, ...] = ("per_agent", "shared"),
+    stages: bool = False,
+    naive: str | None = None,
+) -> dict[str, Any]:
+    """Measure the parameter-sharing variants of `config` (see the module docstring); the
+    naive reference, if given, is compared with the per-agent variant."""
     out: dict[str, Any] = {
         "num_envs": config.train.num_envs,
         "updates_per_step": config.train.updates_per_step,
         "episodes": config.train.episodes,
+        "torch_threads": config.train.torch_threads,
+        "precision": config.train.precision,
         "variants": {},
     }
-    for name, shared in (("per_agent", False), ("shared", True)):
+    for name in variants:
+        if name not in ("per_agent", "shared"):
+            raise ValueError(f"unknown variant {name!r}; expected per_agent or shared")
+        shared = name == "shared"
         cfg = config.replace(algo=dataclasses.replace(config.algo, share_parameters=shared))
-        out["variants"][name] = _bench_variant(cfg, updates, steps)
+        ref = naive if name == "per_agent" else None
+        out["variants"][name] = _bench_variant(cfg, updates, steps, stages, ref)
     return out

@@ -139,8 +139,8 @@ def read_checkpoint(path: str | Path, map_location: str = "cpu") -> dict[str, An
 
 def config_differences(a: ExperimentConfig, b: ExperimentConfig) -> list[str]:
     """Dotted keys whose values differ, ignoring what may change on resume
-    (`train.episodes`, `train.device`, `train.torch_threads`)."""
-    ignore = {"train.episodes", "train.device", "train.torch_threads"}
+    (`train.episodes`, `train.device`, `train.torch_threads`, `train.precision`)."""
+    ignore = {"train.episodes", "train.device", "train.torch_threads", "train.precision"}
 
     def flat(d: Any, prefix: str = "") -> dict[str, Any]:
         if isinstance(d, dict):

@@ -46,6 +46,7 @@ __all__ = [
 ]
 
 Device = Literal["cpu", "cuda"]
+Precision = Literal["fp32", "bf16"]
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,10 @@ class TrainConfig:
     """Base seed: network init, torch/numpy streams and the training env seeds."""
     device: Device = "cpu"
     """Torch device of the learner."""
+    precision: Precision = "fp32"
+    """Network passes in `fp32` (default, the reference numbers) or `bf16` (bfloat16
+    autocast; parameters, optimizer state and losses stay float32). bf16 is an option for
+    speed on CPUs with AMX/AVX-512-BF16 and on GPUs; measured effect: docs/training.md."""
     torch_threads: int = 1
     """torch.set_num_threads for the run (0 = torch's default). 1 is fastest for these small
     networks on a 2-core machine (docs/training.md, "Throughput")."""

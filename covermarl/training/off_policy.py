@@ -158,6 +158,9 @@ class Trainer:
         if prio is not None:
             self.sampler.update_priorities(*prio)
             metrics["beta"] = float(self.sampler.beta)
+        mark = getattr(self.learner, "mark_stage", None)  # stage timing (bench train --stages)
+        if mark is not None:
+            mark("priorities")
         return metrics
 
     # ------------------------------------------------------------------ checkpoints

@@ -88,10 +88,11 @@ def test_target_actions_respect_next_masks(shared: bool) -> None:
     seen: list[torch.Tensor] = []
     original = learner.critic_forward
 
-    def spy(sg: torch.Tensor, sv: torch.Tensor, joints: torch.Tensor, target: bool = False):
+    def spy(sg: torch.Tensor, sv: torch.Tensor, joints: torch.Tensor, target: bool = False,
+            frozen: bool = False):  # fmt: skip
         if target:
             seen.append(joints.clone())
-        return original(sg, sv, joints, target)
+        return original(sg, sv, joints, target, frozen)
 
     learner.critic_forward = spy  # type: ignore[method-assign,assignment]
     learner.update(batch)

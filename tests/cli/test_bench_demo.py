@@ -48,6 +48,24 @@ def test_bench_train_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]
         assert {"env_steps_per_s", "updates_per_s"} <= set(out["variants"][name])
 
 
+def test_bench_train_stages_and_naive_reference(tmp_path: Path) -> None:
+    naive = tmp_path / "naive.py"
+    naive.write_text("import sys\nassert len(sys.argv) == 6\nprint('0.5')\n")
+    res = bench_train(ExperimentConfig.from_dict(TINY), updates=2, steps=2,
+                      variants=("per_agent",), stages=True, naive=str(naive))  # fmt: skip
+    assert set(res["variants"]) == {"per_agent"}
+    v = res["variants"]["per_agent"]
+    assert v["naive_runs_s"] == [0.5, 0.5]
+    assert v["naive_ratio"] == pytest.approx(0.5 / v["update_s"])
+    stages = v["stages_ms"]
+    for name in ("sample", "gather", "targets", "critic_backward", "actor_step", "priorities"):
+        assert stages[name] >= 0.0, name
+    # the stages cover the update: their sum is about the time of one update
+    assert sum(stages.values()) == pytest.approx(1e3 * v["update_s"], rel=1.0)
+    with pytest.raises(ValueError, match="unknown variant"):
+        bench_train(ExperimentConfig.from_dict(TINY), 1, 1, variants=("both",))
+
+
 def test_demo_trains_evaluates_and_draws(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
