@@ -187,5 +187,5 @@ def test_mismatched_old_checkpoint_is_a_checkpoint_error() -> None:
     model = ModelConfig(actor_hidden=(8,), critic_hidden=(8,))
     old = ReferenceMADDPG(PIL, AlgoConfig(share_parameters=True), model, seed=0).state_dict()
     new = MADDPG(PIL, AlgoConfig(share_parameters=False), model, seed=0)
-    with pytest.raises(CheckpointError, match="old.pt does not match the networks.*hold 1"):
+    with pytest.raises(CheckpointError, match=r"old\.pt does not match the networks.*hold 1"):
         load_learner_state(new, old, "old.pt")
