@@ -2,6 +2,7 @@
 
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore, EnvStateError
+from covermarl.env.mapfiles import MapData, MapError, MapWarning, load_map, read_map
 from covermarl.env.types import (
     ACTION_NAMES,
     N_ACTIONS,
@@ -20,8 +21,13 @@ __all__ = [
     "CoverageCore",
     "EnvConfig",
     "EnvStateError",
+    "MapData",
+    "MapError",
+    "MapWarning",
     "Observation",
     "StepResult",
     "World",
     "load_env_preset",
+    "load_map",
+    "read_map",
 ]

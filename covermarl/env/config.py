@@ -68,8 +68,28 @@ class EnvConfig:
     """Manhattan margin to dynamic obstacles (inside the window) that triggers the -1 penalty."""
     invalid_action: InvalidAction = "raise"
     """A masked action raises ValueError (`raise`) or is played as NoOp (`noop`)."""
+    map_file: str | None = None
+    """Map file read into `layout` by `covermarl.env.load_map` (MovingAI `.map`, ROS map_server
+    `.yaml`, covermarl floor-plan `.yaml`; relative paths: working directory, then configs/).
+    A floor plan's dynamic obstacles apply when the config sets none. Not read again when
+    `layout` is also given (a config written back by `to_dict` carries both)."""
+    cell_size_m: float | None = None
+    """Cell side in meters (the agent diameter d_a) for metric map files; None = the file's
+    own (ROS: its resolution, floor plan: its `agent_diameter_m`). Only with `map_file`."""
+    comm_range: int | None = None
+    """Communication range in cells (Chebyshev distance). None = unlimited: every agent's
+    visit channel is the team's V_tot (the paper). An integer r >= 0: each agent sees its own
+    visit map, merged (cell-wise max) with every teammate linked to it by a chain of agents
+    within r of each other at any step so far; 0 = no communication (see `CoverageCore`)."""
+    coverage_map: int = 0
+    """Side G (odd, >= 3) of an egocentric downsampled map of the whole grid in
+    `Observation.coverage_map` (E,k,2,G,G): covered and free fraction of each block; 0 = off."""
 
     def __post_init__(self) -> None:
+        if self.map_file is not None and self.layout is None:
+            self._read_map_file()
+        elif self.cell_size_m is not None and self.map_file is None:
+            raise ConfigError("cell_size_m needs a map_file")
         if self.layout is not None:
             rows = [str(r) for r in self.layout]
             if not rows or not rows[0]:
@@ -99,6 +119,10 @@ class EnvConfig:
             raise ConfigError(f"battery_capacity must be > 0 or None, got {self.battery_capacity}")
         if self.idle_drain < 0:
             raise ConfigError(f"idle_drain must be >= 0, got {self.idle_drain}")
+        if self.comm_range is not None and self.comm_range < 0:
+            raise ConfigError(f"comm_range must be >= 0 or None, got {self.comm_range}")
+        if self.coverage_map != 0 and (self.coverage_map < 3 or self.coverage_map % 2 == 0):
+            raise ConfigError(f"coverage_map must be 0 or odd and >= 3, got {self.coverage_map}")
         free = self.free_cell_count()
         if self.n_agents + self.n_dynamic_obstacles > free:
             raise ConfigError(
@@ -138,6 +162,16 @@ class EnvConfig:
                 if self.layout is not None and self.layout[r][c] == "#":
                     raise ConfigError(f"dynamic obstacle start {(r, c)} is on a static obstacle")
 
+    def _read_map_file(self) -> None:
+        """Set `layout` (and a floor plan's dynamic obstacles) from `map_file`."""
+        from covermarl.env.mapfiles import read_map
+
+        data = read_map(str(self.map_file), self.cell_size_m)
+        object.__setattr__(self, "layout", data.layout)
+        if data.n_dynamic_obstacles and not self.n_dynamic_obstacles and not self.dynamic_starts:
+            object.__setattr__(self, "n_dynamic_obstacles", data.n_dynamic_obstacles)
+            object.__setattr__(self, "dynamic_starts", data.dynamic_starts)
+
     def free_cell_count(self) -> int:
         """Free cells of the map this config produces (fixed layout or generator count)."""
         if self.layout is not None:
@@ -150,7 +184,9 @@ class EnvConfig:
         return self.n_agents
 
     def replace(self, **changes: Any) -> EnvConfig:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again); a new `map_file` is read."""
+        if "map_file" in changes or "cell_size_m" in changes:
+            changes.setdefault("layout", None)
         if "layout" in changes and changes["layout"] is not None:
             changes.setdefault("height", len(changes["layout"]))
             changes.setdefault("width", len(changes["layout"][0]))

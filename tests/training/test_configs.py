@@ -15,7 +15,8 @@ from covermarl.training.config import (
     load_experiment_config,
 )
 
-ALL_YAML = sorted(configs_dir().rglob("*.yaml"))
+# configs/maps/ holds map files (tests/env/test_mapfiles.py reads them), not configs
+ALL_YAML = sorted(p for p in configs_dir().rglob("*.yaml") if p.parent.name != "maps")
 PAPER = configs_dir() / "paper"
 
 
