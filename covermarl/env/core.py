@@ -36,6 +36,7 @@ from numpy.lib.stride_tricks import as_strided
 from covermarl.env import observations as O
 from covermarl.env import rewards as R
 from covermarl.env import rng as hrng
+from covermarl.env.comm import CoverageMapper, TeamKnowledge
 from covermarl.env.config import EnvConfig
 from covermarl.env.maps import generate_static, sample_starts
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
@@ -96,6 +97,14 @@ class CoverageCore:
     5. battery: a move attempt drains lambda1 * d, a NoOp `idle_drain`; at zero the agent
        is terminated and stays in its cell as an obstacle.
     6. `observe`: windows, masks, global state (see `Observation`).
+
+    **Communication range** (`comm_range`, off by default). None: every agent's visit channel
+    is the team's V_tot (the paper; nothing below runs). An integer r: agent i's channel is
+    its own map K_i, merged (cell-wise max) with the maps of the teammates in its component
+    of the Chebyshev-range-r graph after each step's visit update (`covermarl.env.comm`);
+    r = 0 = no communication. Rewards and the global state keep V_tot (a centralised critic).
+    `coverage_map` = G adds `Observation.coverage_map` (E,k,2,G,G): the whole grid around
+    the agent in G x G blocks, covered (per K_i with a range) and free fraction of each.
 
     **Episode.** Terminated when every free cell is covered or every agent is terminated;
     truncated at `max_steps`. With `autoreset=True` a finished env starts its next episode in
@@ -245,6 +254,15 @@ class CoverageCore:
         self._cell_rc = np.stack(np.divmod(np.arange(h * w), w), axis=-1).astype(np.int64)
         self._plain_base_k = np.repeat(self._plain_base, k, axis=1)  # (E,k): no broadcasting
         self._plain_base_m = np.repeat(self._plain_base, m, axis=1)  # (E,m)
+        # optional observation parts (None = off: the default step never touches them)
+        self._knowledge: TeamKnowledge | None = None
+        if config.comm_range is not None:
+            self._knowledge = TeamKnowledge(e, k, h, w, p, config.comm_range)
+        self._mapper: CoverageMapper | None = None
+        self._free_table = np.zeros((0, h + 1, w + 1), dtype=np.int32)
+        if config.coverage_map:
+            self._mapper = CoverageMapper(config.coverage_map, h, w)
+            self._free_table = np.zeros((e, h + 1, w + 1), dtype=np.int32)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -289,6 +307,8 @@ class CoverageCore:
         w.free_cells[idx] = (~static).reshape(len(idx), -1).sum(1)
         w.covered[idx] = self.n_agents
         self._first[idx] = True
+        if self._knowledge is not None:
+            self._knowledge.reset(idx, agents)
         self._sync_derived(None if len(idx) == self.num_envs else idx)
 
     def _sync_derived(self, idx: np.ndarray | None = None) -> None:
@@ -322,6 +342,8 @@ class CoverageCore:
             self._walk[:, sel] = table.reshape(len(table), -1, self._walk.shape[2]).swapaxes(0, 1)
         self._set_walk_cursor(sel)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
+        if self._mapper is not None:
+            self._free_table[sel] = self._mapper.table(~w.static[sel])
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -345,6 +367,8 @@ class CoverageCore:
         attempted = active & (actions != NOOP)
         moved, collided = self.resolve_agent_moves(actions, attempted)
         visit = self.update_visits(moved)
+        if self._knowledge is not None:
+            self._knowledge.visit(moved, w.agent_pos)
         energy_state = active.view(np.uint8) + attempted.view(np.uint8)  # attempted => active
         energy, depleted = self.drain_battery(attempted, active, energy_state)
         near = self.near_dynamic_obstacles(active)
@@ -671,6 +695,8 @@ class CoverageCore:
         sel = slice(None) if rows is None else rows
         n_env, k = self._agent_byte[sel].shape
         etr = self._windows(sel)  # (E,k,3,z,z)
+        if self._knowledge is not None:  # each agent's own visit map (communication range)
+            etr[:, :, O.VISITS] = self._knowledge.windows(sel, w.agent_pos[sel], self.window)
         plain = self._agent_plain[sel]
         base = self._plain_base_k if rows is None else self._plain_base_k[rows]
         pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)/(H-1, W-1)
@@ -705,7 +731,24 @@ class CoverageCore:
             state_grid=self._state_grid(rows),
             state_vector=state_vector,
             first=self._first[sel].copy(),
+            coverage_map=None if self._mapper is None else self._coverage_map(sel),
         )
+
+    def _coverage_map(self, sel: slice | np.ndarray) -> np.ndarray:
+        """(E,k,2,G,G) float32 `Observation.coverage_map` of the envs `sel`."""
+        assert self._mapper is not None
+        pos = self.world.agent_pos[sel]
+        n_env, k = pos.shape[:2]
+        rows = np.broadcast_to(np.arange(n_env)[:, None], (n_env, k))
+        if self._knowledge is None:
+            covered = self._mapper.table(self._state[sel, 4])  # (D,H+1,W+1)
+            cov = self._mapper.fractions(covered, rows, pos)
+        else:
+            known = self._knowledge.grid()[sel] > 0  # (D,k,H,W)
+            covered = self._mapper.table(known.reshape(n_env * k, *known.shape[2:]))
+            cov = self._mapper.fractions(covered, rows * k + np.arange(k), pos)
+        free = self._mapper.fractions(self._free_table[sel], rows, pos)
+        return np.stack([cov, free], axis=2)
 
     def _windows(self, sel: slice | np.ndarray) -> np.ndarray:
         """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from the strided view of
@@ -745,6 +788,8 @@ class CoverageCore:
         state["world"] = self.world.copy()
         state["obs"] = None if self._obs is None else self._obs.copy()
         state["num_envs"] = self.num_envs
+        if self._knowledge is not None:
+            state["knowledge"] = self._knowledge.maps.copy()
         return state
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -760,6 +805,10 @@ class CoverageCore:
             setattr(self, name, _copy(new))
         self.world = state["world"].copy()
         self._obs = None if state["obs"] is None else state["obs"].copy()
+        if self._knowledge is not None:
+            if "knowledge" not in state or state["knowledge"].shape != self._knowledge.maps.shape:
+                raise ValueError("state has no visit maps of this core's comm_range agents")
+            self._knowledge.maps[...] = state["knowledge"]
         self._sync_derived()
 
     def padded_canvas(self) -> np.ndarray:

@@ -25,6 +25,9 @@ ETR_CHANNELS = ("occupancy", "static_obstacles", "visits")
 PIL_CODES = {"free": 0, "static": 1, "dynamic": 2, "agent": 3}
 """Cell codes of the PIL window (cells outside the grid read as static)."""
 
+COVERAGE_MAP_CHANNELS = ("covered", "free")
+"""Channels of `Observation.coverage_map`: fractions of each block's cells."""
+
 
 @dataclass
 class World:
@@ -71,6 +74,9 @@ class Observation:
     state_vector (E, 2 + 3k) float32: coverage, t / max_steps, then per agent (row, col,
       battery fraction) with positions normalised as above.
     first (E,) bool: first observation of an episode.
+    coverage_map (E,k,2,G,G) float32: with `EnvConfig.coverage_map` = G, the whole grid
+      around each agent in G x G blocks (`COVERAGE_MAP_CHANNELS`: covered and free fraction
+      of each block's cells; see `CoverageCore`); (E,k,2,0,0), empty, when off.
     """
 
     grid: np.ndarray
@@ -79,6 +85,13 @@ class Observation:
     state_grid: np.ndarray
     state_vector: np.ndarray
     first: np.ndarray
+    # None is replaced by the empty (E,k,2,0,0) map, so every field is an array
+    coverage_map: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        if self.coverage_map is None:
+            e, k = self.grid.shape[:2]
+            self.coverage_map = np.zeros((e, k, 2, 0, 0), dtype=np.float32)
 
     def select(self, rows: np.ndarray) -> Observation:
         """Observation of a subset of envs (`rows` index or bool mask over E)."""
