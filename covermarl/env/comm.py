@@ -20,13 +20,15 @@ cell while apart count it once after they meet (the maps are merged, not added).
 Memory: K is (E, k, H+2p, W+2p) uint8 (p = window // 2), kept only with a finite range; a
 merge gathers the maps of the agents in components of two or more once per step.
 
-`CoverageMapper` (used when `EnvConfig.coverage_map` = G > 0): the whole grid around each
-agent in G x G blocks of s x s cells, s the smallest odd size with G * s >= 2 * max(H, W) - 1
-(so the map shows every cell from anywhere). Block (a, b) covers the cells at offsets
-[(a - G//2) * s - s//2, (a - G//2) * s + s//2] (rows, likewise columns for b) from the agent;
-its two values are the fraction of its s * s cells that are covered (V_tot >= 1, or K_i >= 1
-with a finite range) and free (inside the grid and not a static obstacle). Computed from
-summed-area tables: O(E H W) per step (O(E k H W) with a finite range).
+`CoverageMapper` (used when `EnvConfig.coverage_map` = G > 0): a minimap of the whole grid.
+The grid is cut into b x b blocks from its top-left corner, b = ceil(max(H, W) / (G//2 + 1))
+(so at most G//2 + 1 blocks per side), and each agent sees the G x G blocks centred on the
+block holding it: egocentric at block resolution, every cell in view from anywhere. A
+block's two values are the fraction of its b * b cells that are covered (V_tot >= 1, or
+K_i >= 1 with a finite range) and free (in the grid, not a static obstacle); blocks beyond
+the grid read 0. Block counts are kept up to date incrementally (a newly covered cell adds
+1; a merge recounts the merged map once per component), so the map costs O(E k G^2) per step
+without a range.
 """
 
 from __future__ import annotations
@@ -54,11 +56,23 @@ class TeamKnowledge:
     """Per-agent visit maps merged on contact (rules in the module docstring)."""
 
     def __init__(self, num_envs: int, n_agents: int, height: int, width: int, pad: int,
-                 comm_range: int) -> None:  # fmt: skip
+                 comm_range: int, mapper: CoverageMapper | None = None) -> None:  # fmt: skip
         self.k, self.h, self.w, self.pad, self.range = n_agents, height, width, pad, comm_range
         self.shape = (height + 2 * pad, width + 2 * pad)
         # (E,k,H+2p,W+2p): zero padding, so a window reads 0 visits outside the grid
         self.maps = np.zeros((num_envs, n_agents, *self.shape), dtype=np.uint8)
+        # with a coverage map: known cells per block of `mapper`, (E,k,rows,cols)
+        self.mapper = mapper
+        blocks = (0, 0) if mapper is None else (mapper.rows, mapper.cols)
+        self.counts = np.zeros((num_envs, n_agents, *blocks), dtype=np.int32)
+
+    def recount(self, idx: np.ndarray | slice) -> None:
+        """Recompute the block counts of the envs idx from their maps."""
+        if self.mapper is not None:
+            known = self.grid()[idx] > 0
+            n = known.shape[0] * self.k
+            counts = self.mapper.block_counts(known.reshape(n, self.h, self.w))
+            self.counts[idx] = counts.reshape(-1, self.k, *counts.shape[1:])
 
     def grid(self) -> np.ndarray:
         """(E,k,H,W) view of the maps without padding."""
@@ -71,6 +85,7 @@ class TeamKnowledge:
         self.maps[idx] = 0
         e = np.asarray(idx)[:, None]
         self.maps[e, np.arange(self.k), agent_pos[..., 0] + p, agent_pos[..., 1] + p] = 1
+        self.recount(idx)
         self.merge(np.asarray(idx), agent_pos)
 
     def visit(self, moved: np.ndarray, agent_pos: np.ndarray) -> None:
@@ -81,6 +96,11 @@ class TeamKnowledge:
             r, c = agent_pos[e_i, a_i, 0] + p, agent_pos[e_i, a_i, 1] + p
             v = self.maps[e_i, a_i, r, c]
             self.maps[e_i, a_i, r, c] = v + (v < 255)
+            if self.mapper is not None:  # a newly known cell adds one to its block
+                new = v == 0
+                b = self.mapper.block
+                rb, cb = (r[new] - p) // b, (c[new] - p) // b
+                np.add.at(self.counts, (e_i[new], a_i[new], rb, cb), 1)
         self.merge(np.arange(len(agent_pos)), agent_pos)
 
     def merge(self, idx: np.ndarray, agent_pos: np.ndarray) -> None:
@@ -97,9 +117,23 @@ class TeamKnowledge:
         order = np.argsort(group, kind="stable")
         group, agent = group[order], agent[order]
         starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+        sizes = np.diff(np.r_[starts, len(agent)])
         flat = self.maps.reshape(-1, self.shape[0] * self.shape[1])
-        merged = np.maximum.reduceat(flat[agent], starts, axis=0)
-        flat[agent] = np.repeat(merged, np.diff(np.r_[starts, len(agent)]), axis=0)
+        # the j-th members of all components at once (ufunc.reduceat over rows of maps is
+        # ~20x slower than these gathers)
+        merged = flat[agent[starts]]
+        for j in range(1, int(sizes.max())):
+            has = np.flatnonzero(sizes > j)
+            if has.size == len(starts):
+                np.maximum(merged, flat[agent[starts + j]], out=merged)
+            else:
+                merged[has] = np.maximum(merged[has], flat[agent[starts[has] + j]])
+        flat[agent] = np.repeat(merged, sizes, axis=0)
+        if self.mapper is not None:
+            p = self.pad
+            known = merged.reshape(-1, *self.shape)[:, p : p + self.h, p : p + self.w] > 0
+            per_agent = self.counts.reshape(-1, *self.counts.shape[2:])
+            per_agent[agent] = np.repeat(self.mapper.block_counts(known), sizes, axis=0)
 
     def windows(self, idx: np.ndarray | slice, agent_pos: np.ndarray, z: int) -> np.ndarray:
         """(D,k,z,z) each agent's own map around it (envs idx, agent_pos (D,k,2))."""
@@ -114,33 +148,30 @@ class TeamKnowledge:
 
 
 class CoverageMapper:
-    """The egocentric G x G coverage map (rules in the module docstring)."""
+    """The egocentric G x G coverage minimap (rules in the module docstring)."""
 
     def __init__(self, g: int, height: int, width: int) -> None:
-        self.g, self.h, self.w = g, height, width
-        s = -(-(2 * max(height, width) - 1) // g)
-        self.block = s + 1 - s % 2  # odd
-        s = self.block
-        self.lo = (np.arange(g) - g // 2) * s - s // 2  # (G,) first offset of each block
+        self.g, self.h, self.w, self.half = g, height, width, g // 2
+        self.block = -(-max(height, width) // (self.half + 1))
+        self.rows, self.cols = -(-height // self.block), -(-width // self.block)
 
-    @staticmethod
-    def table(x: np.ndarray) -> np.ndarray:
-        """Summed-area table: (..., H, W) -> (..., H+1, W+1) int32, T[i, j] = x[:i, :j].sum()."""
-        out = np.zeros((*x.shape[:-2], x.shape[-2] + 1, x.shape[-1] + 1), dtype=np.int32)
-        np.cumsum(x, axis=-2, dtype=np.int32, out=out[..., 1:, 1:])
-        np.cumsum(out[..., 1:, 1:], axis=-1, out=out[..., 1:, 1:])
-        return out
+    def block_counts(self, x: np.ndarray) -> np.ndarray:
+        """(N,H,W) bool -> (N, rows, cols) int32: true cells per block."""
+        b, n = self.block, x.shape[0]
+        if self.rows * b != self.h or self.cols * b != self.w:
+            padded = np.zeros((n, self.rows * b, self.cols * b), dtype=bool)
+            padded[:, : self.h, : self.w] = x
+            x = padded
+        return x.reshape(n, self.rows, b, self.cols, b).sum((2, 4), dtype=np.int32)
 
-    def fractions(self, table: np.ndarray, which: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Block sums / s^2: table (N,H+1,W+1), which (D,k) the table of each agent, pos
-        (D,k,2) -> (D,k,G,G) float32."""
-        s = self.block
-        r0 = np.clip(pos[..., 0, None] + self.lo, 0, self.h)  # (D,k,G)
-        r1 = np.clip(pos[..., 0, None] + self.lo + s, 0, self.h)
-        c0 = np.clip(pos[..., 1, None] + self.lo, 0, self.w)
-        c1 = np.clip(pos[..., 1, None] + self.lo + s, 0, self.w)
-        t = which[..., None, None]
-        a, b = r0[..., :, None], r1[..., :, None]
-        c, d = c0[..., None, :], c1[..., None, :]
-        total = table[t, b, d] - table[t, a, d] - table[t, b, c] + table[t, a, c]
-        return (total / np.float32(s * s)).astype(np.float32)
+    def crop(self, counts: np.ndarray, which: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """counts (N,rows,cols), which (D,k) the counts of each agent, pos (D,k,2) -> (D,k,G,G)
+        float32 fractions of the blocks centred on each agent's block (0 beyond the grid)."""
+        off = np.arange(self.g) - self.half
+        r = pos[..., 0, None] // self.block + off  # (D,k,G)
+        c = pos[..., 1, None] // self.block + off
+        ok = ((r >= 0) & (r < self.rows))[..., :, None] & ((c >= 0) & (c < self.cols))[..., None, :]
+        rc = np.clip(r, 0, self.rows - 1)[..., :, None]
+        cc = np.clip(c, 0, self.cols - 1)[..., None, :]
+        got = counts[which[..., None, None], rc, cc] * ok
+        return (got / np.float32(self.block * self.block)).astype(np.float32)

@@ -255,14 +255,17 @@ class CoverageCore:
         self._plain_base_k = np.repeat(self._plain_base, k, axis=1)  # (E,k): no broadcasting
         self._plain_base_m = np.repeat(self._plain_base, m, axis=1)  # (E,m)
         # optional observation parts (None = off: the default step never touches them)
-        self._knowledge: TeamKnowledge | None = None
-        if config.comm_range is not None:
-            self._knowledge = TeamKnowledge(e, k, h, w, p, config.comm_range)
         self._mapper: CoverageMapper | None = None
-        self._free_table = np.zeros((0, h + 1, w + 1), dtype=np.int32)
+        blocks = (0, 0)
         if config.coverage_map:
             self._mapper = CoverageMapper(config.coverage_map, h, w)
-            self._free_table = np.zeros((e, h + 1, w + 1), dtype=np.int32)
+            blocks = (self._mapper.rows, self._mapper.cols)
+        # free and (without a range) covered cells per block of the coverage map (E,rows,cols)
+        self._free_blocks = np.zeros((e, *blocks), dtype=np.int32)
+        self._covered_blocks = np.zeros((e, *blocks), dtype=np.int32)
+        self._knowledge: TeamKnowledge | None = None
+        if config.comm_range is not None:
+            self._knowledge = TeamKnowledge(e, k, h, w, p, config.comm_range, self._mapper)
 
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
@@ -343,7 +346,10 @@ class CoverageCore:
         self._set_walk_cursor(sel)
         self._move_code.reshape(self.num_envs, -1)[sel] = code.reshape(code.shape[0], -1)
         if self._mapper is not None:
-            self._free_table[sel] = self._mapper.table(~w.static[sel])
+            self._free_blocks[sel] = self._mapper.block_counts(~w.static[sel])
+            self._covered_blocks[sel] = self._mapper.block_counts(w.visits[sel] > 0)
+            if self._knowledge is not None:
+                self._knowledge.recount(sel)
         self._derived_for = w
 
     # ------------------------------------------------------------------ step
@@ -369,6 +375,10 @@ class CoverageCore:
         visit = self.update_visits(moved)
         if self._knowledge is not None:
             self._knowledge.visit(moved, w.agent_pos)
+        elif self._mapper is not None:  # newly covered cells add one to their block
+            e_i, a_i = np.nonzero(visit == 1)
+            blk = w.agent_pos[e_i, a_i] // self._mapper.block
+            np.add.at(self._covered_blocks, (e_i, blk[:, 0], blk[:, 1]), 1)
         energy_state = active.view(np.uint8) + attempted.view(np.uint8)  # attempted => active
         energy, depleted = self.drain_battery(attempted, active, energy_state)
         near = self.near_dynamic_obstacles(active)
@@ -731,23 +741,23 @@ class CoverageCore:
             state_grid=self._state_grid(rows),
             state_vector=state_vector,
             first=self._first[sel].copy(),
-            coverage_map=None if self._mapper is None else self._coverage_map(sel),
+            coverage_map=self._coverage_map(sel, n_env, k),
         )
 
-    def _coverage_map(self, sel: slice | np.ndarray) -> np.ndarray:
-        """(E,k,2,G,G) float32 `Observation.coverage_map` of the envs `sel`."""
-        assert self._mapper is not None
+    def _coverage_map(self, sel: slice | np.ndarray, n_env: int, k: int) -> np.ndarray:
+        """(E,k,2,G,G) float32 `Observation.coverage_map` of the envs `sel` ((E,k,2,0,0)
+        when off)."""
+        if self._mapper is None:
+            return np.zeros((n_env, k, 2, 0, 0), dtype=np.float32)
         pos = self.world.agent_pos[sel]
-        n_env, k = pos.shape[:2]
         rows = np.broadcast_to(np.arange(n_env)[:, None], (n_env, k))
         if self._knowledge is None:
-            covered = self._mapper.table(self._state[sel, 4])  # (D,H+1,W+1)
-            cov = self._mapper.fractions(covered, rows, pos)
+            cov = self._mapper.crop(self._covered_blocks[sel], rows, pos)
         else:
-            known = self._knowledge.grid()[sel] > 0  # (D,k,H,W)
-            covered = self._mapper.table(known.reshape(n_env * k, *known.shape[2:]))
-            cov = self._mapper.fractions(covered, rows * k + np.arange(k), pos)
-        free = self._mapper.fractions(self._free_table[sel], rows, pos)
+            counts = self._knowledge.counts[sel]
+            flat = counts.reshape(n_env * k, *counts.shape[2:])
+            cov = self._mapper.crop(flat, rows * k + np.arange(k), pos)
+        free = self._mapper.crop(self._free_blocks[sel], rows, pos)
         return np.stack([cov, free], axis=2)
 
     def _windows(self, sel: slice | np.ndarray) -> np.ndarray:

@@ -378,9 +378,8 @@ def _read_image(img_path: Path, mode: str, where: _Where) -> tuple[np.ndarray, n
     if not img_path.is_file():
         raise where.error(f"image {str(img_path)!r} not found", "image")
     try:
-        with Image.open(img_path) as im:
-            if im.mode == "P":
-                im = im.convert("RGBA")
+        with Image.open(img_path) as opened:
+            im = opened.convert("RGBA") if opened.mode == "P" else opened
             arr = np.asarray(im)
             bands = im.getbands()
     except (OSError, UnidentifiedImageError) as err:
@@ -466,7 +465,7 @@ def pixels_to_cells(free: np.ndarray, f: int) -> tuple[np.ndarray, int]:
     padded = np.zeros((rows * f, cols * f), dtype=bool)
     # image bottom row = grid bottom: pad above (top) and to the right
     padded[rows * f - h :, :w] = free
-    cell_free = padded.reshape(rows, f, cols, f).all(axis=(1, 3))
+    cell_free = np.asarray(padded.reshape(rows, f, cols, f).all(axis=(1, 3)))
     partial = rows * cols - (h // f) * (w // f)
     return ~cell_free, partial
 

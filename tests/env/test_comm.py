@@ -142,29 +142,29 @@ def test_components_relay_through_teammates() -> None:
 
 
 def literal_coverage_map(covered: np.ndarray, static: np.ndarray, pos: tuple[int, int],
-                         g: int, s: int) -> np.ndarray:  # fmt: skip
+                         g: int, b: int) -> np.ndarray:  # fmt: skip
+    """Blocks of b x b cells from the top-left corner; the G x G around the agent's block."""
     h, w = static.shape
     out = np.zeros((2, g, g), dtype=np.float64)
-    for a in range(g):
-        for b in range(g):
-            for dr in range(s):
-                for dc in range(s):
-                    r = pos[0] + (a - g // 2) * s - s // 2 + dr
-                    c = pos[1] + (b - g // 2) * s - s // 2 + dc
-                    if 0 <= r < h and 0 <= c < w:
-                        out[0, a, b] += covered[r, c]
-                        out[1, a, b] += not static[r, c]
-    return out / (s * s)
+    for i in range(g):
+        for j in range(g):
+            br, bc = pos[0] // b + i - g // 2, pos[1] // b + j - g // 2
+            for r in range(br * b, br * b + b):
+                for c in range(bc * b, bc * b + b):
+                    if 0 <= r < h and 0 <= c < w and br >= 0 and bc >= 0:
+                        out[0, i, j] += covered[r, c]
+                        out[1, i, j] += not static[r, c]
+    return out / (b * b)
 
 
-@pytest.mark.parametrize("comm_range", [None, 1])
-def test_coverage_map_equals_the_literal_blocks(comm_range: int | None) -> None:
-    cfg = SMALL.replace(coverage_map=3, comm_range=comm_range)
-    mapper = CoverageMapper(3, cfg.height, cfg.width)
-    assert mapper.block % 2 == 1 and 3 * mapper.block >= 2 * max(cfg.height, cfg.width) - 1
-    for core, _ in play(cfg, 30, num_envs=2):
+@pytest.mark.parametrize(("comm_range", "g"), [(None, 3), (None, 5), (1, 3), (0, 5)])
+def test_coverage_map_equals_the_literal_blocks(comm_range: int | None, g: int) -> None:
+    cfg = SMALL.replace(coverage_map=g, comm_range=comm_range)
+    mapper = CoverageMapper(g, cfg.height, cfg.width)
+    assert max(mapper.rows, mapper.cols) <= g // 2 + 1  # every block in view from anywhere
+    for core, _ in play(cfg, 40, num_envs=2):
         cm = core.last_obs.coverage_map
-        assert cm.shape == (2, cfg.n_agents, 2, 3, 3)
+        assert cm.shape == (2, cfg.n_agents, 2, g, g)
         for e in range(2):
             for i, p in enumerate(positions(core, e)):
                 if comm_range is None:
@@ -172,9 +172,9 @@ def test_coverage_map_equals_the_literal_blocks(comm_range: int | None) -> None:
                 else:
                     assert core._knowledge is not None
                     covered = core._knowledge.grid()[e, i] > 0
-                want = literal_coverage_map(covered, core.world.static[e], p, 3, mapper.block)
+                want = literal_coverage_map(covered, core.world.static[e], p, g, mapper.block)
                 np.testing.assert_allclose(cm[e, i], want, rtol=1e-6)
-        # every free cell lies in some block: the free fractions add up to the free cells
+        # every cell is in view: the free fractions add up to the free cells
         free = cm[:, 0, 1].sum((-1, -2)) * mapper.block**2
         np.testing.assert_allclose(free, core.world.free_cells, rtol=1e-5)
 

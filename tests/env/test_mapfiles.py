@@ -75,7 +75,7 @@ def test_movingai_has_no_scale(tmp_path: Path) -> None:
 
 
 def test_missing_file_and_unknown_suffix(tmp_path: Path) -> None:
-    with pytest.raises(MapError, match="nope.map"):
+    with pytest.raises(MapError, match=r"nope\.map"):
         load_map(tmp_path / "nope.map")
     with pytest.raises(MapError, match=r"x\.txt: unknown map format"):
         load_map(write(tmp_path / "x.txt", ".."))
@@ -303,7 +303,7 @@ def test_env_config_reads_the_map_once(tmp_path: Path) -> None:
     assert cfg.replace(n_agents=3).layout == cfg.layout
     other = movingai(tmp_path, ["..", ".."], name="o.map")
     assert cfg.replace(map_file=str(other)).layout == ("..", "..")
-    with pytest.raises(MapError, match="m.map"):
+    with pytest.raises(MapError, match=r"m\.map"):
         cfg.replace(map_file=str(path))
 
 
