@@ -6,11 +6,13 @@ import argparse
 import sys
 import time
 
-from covermarl.config_io import ConfigError
+from covermarl.config_io import ConfigError, apply_overrides, to_dict
+from covermarl.env.config import EnvConfig
 from covermarl.evaluation.evaluate import (
     evaluate_policy,
     format_markdown,
     format_table,
+    layout_configs,
     load_env_config,
     write_plots,
 )
@@ -52,6 +54,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--markdown", action="store_true", help="print the table as Markdown with 95%% CIs"
     )
+    parser.add_argument(
+        "--layouts",
+        metavar="DIR|FILE",
+        help="evaluate on each fixed layout: every map file (.map, .yaml) of DIR, or the "
+        "`layouts` list of a YAML FILE (entries: a path or {map_file, cell_size_m}); the "
+        "config gives everything else",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an env config field, e.g. --set max_steps=400 (repeatable)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -60,31 +76,44 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         env_config = load_env_config(args.config, args.preset)
+        if args.set:
+            fields = apply_overrides(to_dict(env_config), args.set)
+            if {o.split("=", 1)[0].strip() for o in args.set} & {"map_file", "cell_size_m"}:
+                fields["layout"] = None  # read the new map file
+            env_config = EnvConfig.from_dict(fields)
+        layouts: list[tuple[str | None, EnvConfig]] = [(None, env_config)]
+        if args.layouts:
+            layouts = [(n, c) for n, c in layout_configs(args.layouts, env_config)]
         reports = []
-        seen: dict[str, int] = {}
-        for spec in args.policy:
-            policy = resolve_policy(
-                spec, env_config, seed=args.seed, device=args.device, sample=args.sample
-            )
-            label = f"{spec}:sampled" if policy.name.endswith(":sampled") else spec
-            seen[label] = seen.get(label, 0) + 1
-            name = label if seen[label] == 1 else f"{label}#{seen[label]}"
-            t0 = time.perf_counter()
-            rep = evaluate_policy(
-                policy,
-                env_config,
-                args.episodes,
-                seed=args.seed,
-                num_envs=args.num_envs,
-                progress=not args.no_progress,
-                policy_name=name,
-                record_visits=args.plots is not None,
-            )
-            print(
-                f"{name}: {args.episodes} episodes in {time.perf_counter() - t0:.1f} s",
-                file=sys.stderr,
-            )
-            reports.append(rep)
+        for layout, cfg in layouts:
+            seen: dict[str, int] = {}
+            for spec in args.policy:
+                policy = resolve_policy(
+                    spec, cfg, seed=args.seed, device=args.device, sample=args.sample
+                )
+                label = f"{spec}:sampled" if policy.name.endswith(":sampled") else spec
+                seen[label] = seen.get(label, 0) + 1
+                name = label if seen[label] == 1 else f"{label}#{seen[label]}"
+                if layout is not None:
+                    name = f"{name} @ {layout}"
+                t0 = time.perf_counter()
+                rep = evaluate_policy(
+                    policy,
+                    cfg,
+                    args.episodes,
+                    seed=args.seed,
+                    num_envs=args.num_envs,
+                    progress=not args.no_progress,
+                    policy_name=name,
+                    record_visits=args.plots is not None,
+                )
+                if layout is not None:
+                    rep["layout"] = cfg.map_file
+                print(
+                    f"{name}: {args.episodes} episodes in {time.perf_counter() - t0:.1f} s",
+                    file=sys.stderr,
+                )
+                reports.append(rep)
     except (ConfigError, PolicySpecError, FileNotFoundError) as err:
         print(f"covermarl evaluate: error: {err}", file=sys.stderr)
         return 2

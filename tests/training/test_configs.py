@@ -15,8 +15,11 @@ from covermarl.training.config import (
     load_experiment_config,
 )
 
-# configs/maps/ holds map files (tests/env/test_mapfiles.py reads them), not configs
-ALL_YAML = sorted(p for p in configs_dir().rglob("*.yaml") if p.parent.name != "maps")
+# configs/maps/ holds map files (tests/env/test_mapfiles.py reads them) and configs/layouts/
+# lists of them (tests/cli/test_evaluate_layouts.py), not configs
+ALL_YAML = sorted(
+    p for p in configs_dir().rglob("*.yaml") if p.parent.name not in ("maps", "layouts")
+)
 PAPER = configs_dir() / "paper"
 
 
