@@ -80,7 +80,8 @@ class EnvConfig:
     """Communication range in cells (Chebyshev distance). None = unlimited: every agent's
     visit channel is the team's V_tot (the paper). An integer r >= 0: each agent sees its own
     visit map, merged (cell-wise max) with every teammate linked to it by a chain of agents
-    within r of each other at any step so far; 0 = no communication (see `CoverageCore`)."""
+    within r of each other at any step so far; 0 = no communication (see `CoverageCore`).
+    Changes the ETR visits channel (PIL windows have none) and `coverage_map`."""
     coverage_map: int = 0
     """Side G (odd, >= 3) of an egocentric downsampled map of the whole grid in
     `Observation.coverage_map` (E,k,2,G,G): covered and free fraction of each block; 0 = off."""

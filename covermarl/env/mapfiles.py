@@ -371,8 +371,11 @@ def pixel_classes(
     return out
 
 
-def _read_image(img_path: Path, mode: str, where: _Where) -> tuple[np.ndarray, np.ndarray | None]:
-    """(H,W) float64 mean of the colour channels (raw: the first channel) and alpha or None."""
+def _read_image(
+    img_path: Path, mode: str, where: _Where
+) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """(H,W) float64 mean of the colour channels (raw: the first channel), alpha or None,
+    and the largest value of the format (255, or 65535 for 16-bit images)."""
     from PIL import Image, UnidentifiedImageError
 
     if not img_path.is_file():
@@ -384,14 +387,15 @@ def _read_image(img_path: Path, mode: str, where: _Where) -> tuple[np.ndarray, n
             bands = im.getbands()
     except (OSError, UnidentifiedImageError) as err:
         raise where.error(f"cannot read image {str(img_path)!r}: {err}", "image") from err
+    top = 255.0 if arr.dtype == np.uint8 else 65535.0  # Pillow reads 16-bit PGM as int32
     if arr.ndim == 2:
-        return arr.astype(np.float64), None
+        return arr.astype(np.float64), None, top
     has_alpha = bands[-1] == "A"
     colour = arr[..., :-1] if has_alpha else arr
     alpha = arr[..., -1].astype(np.float64) if has_alpha else None
     if mode == "raw":
-        return colour[..., 0].astype(np.float64), alpha
-    return colour.astype(np.float64).mean(-1), alpha
+        return colour[..., 0].astype(np.float64), alpha, top
+    return colour.astype(np.float64).mean(-1), alpha, top
 
 
 def _read_ros(
@@ -442,10 +446,7 @@ def _read_ros(
             "resolution",
         )
     img_path = where.path.parent / doc["image"]
-    pixels, alpha = _read_image(img_path, mode, where)
-    max_value = 65535.0 if pixels.max(initial=0) > 255 else 255.0
-    if alpha is not None and alpha.max(initial=0) > 255:
-        max_value = 65535.0
+    pixels, alpha, max_value = _read_image(img_path, mode, where)
     classes = pixel_classes(pixels, alpha, mode, bool(negate), occ_t, free_t, max_value)
     free = classes == 0
     if inflate > 0:

@@ -155,6 +155,14 @@ def test_ros_trinary_ignores_alpha_scale_reads_it(tmp_path: Path) -> None:
     assert load_map(ros(tmp_path, img, mode="scale")) == (".#.", "...")
 
 
+def test_ros_16_bit_image(tmp_path: Path) -> None:
+    img = np.array([[65535, 0, 200], [65535, 65535, 65535]], dtype=np.uint16)
+    Image.fromarray(img).save(tmp_path / "img16.pgm")
+    path = write(tmp_path / "m.yaml", "image: img16.pgm\nresolution: 0.1\norigin: [0, 0, 0]\n")
+    # 200 / 65535 is nearly black: occupied (read as 8-bit it would be free)
+    assert load_map(path) == (".##", "...")
+
+
 def test_ros_raw_mode(tmp_path: Path) -> None:
     img = np.array([[0, 100, 255, 0, 10], [0, 0, 0, 0, 0]])  # occ = v / 100, > 100 unknown
     assert load_map(ros(tmp_path, img, mode="raw")) == (".##..", ".....")
