@@ -18,7 +18,8 @@ Formats (the format is told by the suffix and, for YAML, by its keys):
   map_server does: occ = (255 - mean of the colour channels) / 255 (or shade itself with
   negate); occ > occupied_thresh is occupied, occ < free_thresh free, anything else unknown;
   `scale` also makes a pixel that is not opaque unknown (`trinary` ignores alpha); `raw` reads
-  the value v itself (v > 100 unknown, else occ = v / 100, same thresholds). The grid is the
+  the mean value v itself (255 - v with negate; v > 100 unknown, else occ = v / 100, same
+  thresholds). The grid is the
   image in cells of `cell_size_m` (None = the resolution) = f x f pixels, f an integer,
   starting at the image's lower-left corner (the origin), so partial cells, if any, lie at
   the top and right edge. A cell is free only if every pixel in it is free (conservative:
@@ -351,11 +352,11 @@ def pixel_classes(
     free_thresh: float,
     max_value: float = 255.0,
 ) -> np.ndarray:
-    """map_server's reading of an image: pixels (H,W) mean colour value (or the raw value),
-    alpha (H,W) or None -> (H,W) int8: 0 free, 100 occupied, -1 unknown (in-between values
-    of `scale` also count as -1 here: we only need free or not)."""
-    if mode == "raw":
-        v = pixels
+    """map_server's reading of an image: pixels (H,W) mean colour value, alpha (H,W) or
+    None -> (H,W) int8: 0 free, 100 occupied, -1 unknown (in-between values of `scale` also
+    count as -1 here: we only need free or not)."""
+    if mode == "raw":  # map_server: the (negated) mean value is the occupancy in percent
+        v = max_value - pixels if negate else pixels
         occ = v / 100.0
         out = np.full(v.shape, -1, dtype=np.int8)
         known = v <= 100
@@ -374,8 +375,8 @@ def pixel_classes(
 def _read_image(
     img_path: Path, mode: str, where: _Where
 ) -> tuple[np.ndarray, np.ndarray | None, float]:
-    """(H,W) float64 mean of the colour channels (raw: the first channel), alpha or None,
-    and the largest value of the format (255, or 65535 for 16-bit images)."""
+    """(H,W) float64 mean of the colour channels, alpha or None, and the largest value of
+    the format (255, or 65535 for 16-bit images)."""
     from PIL import Image, UnidentifiedImageError
 
     if not img_path.is_file():
@@ -393,8 +394,6 @@ def _read_image(
     has_alpha = bands[-1] == "A"
     colour = arr[..., :-1] if has_alpha else arr
     alpha = arr[..., -1].astype(np.float64) if has_alpha else None
-    if mode == "raw":
-        return colour[..., 0].astype(np.float64), alpha, top
     return colour.astype(np.float64).mean(-1), alpha, top
 
 

@@ -166,6 +166,7 @@ def test_ros_16_bit_image(tmp_path: Path) -> None:
 def test_ros_raw_mode(tmp_path: Path) -> None:
     img = np.array([[0, 100, 255, 0, 10], [0, 0, 0, 0, 0]])  # occ = v / 100, > 100 unknown
     assert load_map(ros(tmp_path, img, mode="raw")) == (".##..", ".....")
+    assert load_map(ros(tmp_path, 255 - img, mode="raw", negate=1)) == (".##..", ".....")
 
 
 def test_ros_inflation(tmp_path: Path) -> None:
