@@ -19,6 +19,7 @@ per step in each (`stage_times`), to see where a step's time goes.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -26,7 +27,9 @@ import time
 from typing import Any
 
 import numpy as np
+import yaml
 
+from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
 from covermarl.env.pettingzoo import CoverageParallelEnv
@@ -44,6 +47,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="times the batched loop is run; the median is reported")  # fmt: skip
     parser.add_argument("--pz-steps", type=int, default=2000, help="timed PettingZoo steps")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override an env field, e.g. --set comm_range=2 (repeatable)",
+    )
     parser.add_argument("--stages", action="store_true",
                         help="also time each stage of the step, in one extra pass")  # fmt: skip
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -176,6 +186,11 @@ def run(args: argparse.Namespace) -> int:
         changes["observation"] = args.observation
     if args.window is not None:
         changes["window"] = args.window
+    for item in args.set:
+        key, sep, raw = item.partition("=")
+        if not sep or key.strip() not in {f.name for f in dataclasses.fields(EnvConfig)}:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with an EnvConfig field")
+        changes[key.strip()] = yaml.safe_load(raw)
     cfg = cfg.replace(**changes) if changes else cfg
     if min(args.num_envs, args.steps, args.pz_steps, args.repeats) < 1:
         raise ValueError("--num-envs, --steps, --pz-steps and --repeats must be >= 1")
@@ -197,6 +212,7 @@ def run(args: argparse.Namespace) -> int:
         "num_envs": args.num_envs,
         "n_agents": cfg.n_agents,
         "grid": [cfg.height, cfg.width],
+        "overrides": list(args.set),
         "steps": args.steps,
         "pettingzoo_steps": args.pz_steps,
         "core_seconds": core["seconds"],

@@ -63,7 +63,7 @@ class TeamKnowledge:
         self.maps = np.zeros((num_envs, n_agents, *self.shape), dtype=np.uint8)
         # with a coverage map: known cells per block of `mapper`, (E,k,rows,cols)
         self.mapper = mapper
-        blocks = (0, 0) if mapper is None else (mapper.rows, mapper.cols)
+        blocks = (0, 0) if mapper is None else mapper.padded
         self.counts = np.zeros((num_envs, n_agents, *blocks), dtype=np.int32)
 
     def recount(self, idx: np.ndarray | slice) -> None:
@@ -98,9 +98,8 @@ class TeamKnowledge:
             self.maps[e_i, a_i, r, c] = v + (v < 255)
             if self.mapper is not None:  # a newly known cell adds one to its block
                 new = v == 0
-                b = self.mapper.block
-                rb, cb = (r[new] - p) // b, (c[new] - p) // b
-                np.add.at(self.counts, (e_i[new], a_i[new], rb, cb), 1)
+                cells = np.stack([r[new] - p, c[new] - p], axis=-1)
+                self.mapper.add(self.counts, (e_i[new], a_i[new]), cells)
         self.merge(np.arange(len(agent_pos)), agent_pos)
 
     def merge(self, idx: np.ndarray, agent_pos: np.ndarray) -> None:
@@ -148,30 +147,42 @@ class TeamKnowledge:
 
 
 class CoverageMapper:
-    """The egocentric G x G coverage minimap (rules in the module docstring)."""
+    """The egocentric G x G coverage minimap (rules in the module docstring). Block counts
+    are kept with G//2 blocks of zeros around the grid's blocks, so an agent's G x G view
+    is one gather at fixed offsets from its block."""
 
     def __init__(self, g: int, height: int, width: int) -> None:
         self.g, self.h, self.w, self.half = g, height, width, g // 2
         self.block = -(-max(height, width) // (self.half + 1))
         self.rows, self.cols = -(-height // self.block), -(-width // self.block)
+        self.padded = (self.rows + 2 * self.half, self.cols + 2 * self.half)
+        a = np.arange(g)
+        self.offsets = a[:, None] * self.padded[1] + a[None, :]  # (G,G) from the view's corner
+        self.scale = np.float32(1.0 / (self.block * self.block))
 
     def block_counts(self, x: np.ndarray) -> np.ndarray:
-        """(N,H,W) bool -> (N, rows, cols) int32: true cells per block."""
-        b, n = self.block, x.shape[0]
+        """(N,H,W) bool -> (N, rows + 2h, cols + 2h) int32: true cells per block, h = G//2
+        blocks of zeros around."""
+        b, n, h = self.block, x.shape[0], self.half
         if self.rows * b != self.h or self.cols * b != self.w:
             padded = np.zeros((n, self.rows * b, self.cols * b), dtype=bool)
             padded[:, : self.h, : self.w] = x
             x = padded
-        return x.reshape(n, self.rows, b, self.cols, b).sum((2, 4), dtype=np.int32)
+        out = np.zeros((n, *self.padded), dtype=np.int32)
+        inner = out[:, h : h + self.rows, h : h + self.cols]
+        x.reshape(n, self.rows, b, self.cols, b).sum((2, 4), dtype=np.int32, out=inner)
+        return out
+
+    def add(self, counts: np.ndarray, index: tuple[np.ndarray, ...], pos: np.ndarray) -> None:
+        """One more true cell at each pos (n,2) of counts[index] (index: leading axes)."""
+        br = pos[:, 0] // self.block + self.half
+        bc = pos[:, 1] // self.block + self.half
+        np.add.at(counts, (*index, br, bc), 1)
 
     def crop(self, counts: np.ndarray, which: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """counts (N,rows,cols), which (D,k) the counts of each agent, pos (D,k,2) -> (D,k,G,G)
-        float32 fractions of the blocks centred on each agent's block (0 beyond the grid)."""
-        off = np.arange(self.g) - self.half
-        r = pos[..., 0, None] // self.block + off  # (D,k,G)
-        c = pos[..., 1, None] // self.block + off
-        ok = ((r >= 0) & (r < self.rows))[..., :, None] & ((c >= 0) & (c < self.cols))[..., None, :]
-        rc = np.clip(r, 0, self.rows - 1)[..., :, None]
-        cc = np.clip(c, 0, self.cols - 1)[..., None, :]
-        got = counts[which[..., None, None], rc, cc] * ok
-        return (got / np.float32(self.block * self.block)).astype(np.float32)
+        """counts (N, rows + 2h, cols + 2h), which (D,k) the counts of each agent, pos (D,k,2)
+        -> (D,k,G,G) float32 fractions of the blocks centred on each agent's block."""
+        rp, cp = self.padded
+        base = which * (rp * cp) + (pos[..., 0] // self.block) * cp + pos[..., 1] // self.block
+        got = np.take(counts.reshape(-1), base[..., None, None] + self.offsets)
+        return got.astype(np.float32) * self.scale

@@ -259,7 +259,7 @@ class CoverageCore:
         blocks = (0, 0)
         if config.coverage_map:
             self._mapper = CoverageMapper(config.coverage_map, h, w)
-            blocks = (self._mapper.rows, self._mapper.cols)
+            blocks = self._mapper.padded
         # free and (without a range) covered cells per block of the coverage map (E,rows,cols)
         self._free_blocks = np.zeros((e, *blocks), dtype=np.int32)
         self._covered_blocks = np.zeros((e, *blocks), dtype=np.int32)
@@ -377,8 +377,7 @@ class CoverageCore:
             self._knowledge.visit(moved, w.agent_pos)
         elif self._mapper is not None:  # newly covered cells add one to their block
             e_i, a_i = np.nonzero(visit == 1)
-            blk = w.agent_pos[e_i, a_i] // self._mapper.block
-            np.add.at(self._covered_blocks, (e_i, blk[:, 0], blk[:, 1]), 1)
+            self._mapper.add(self._covered_blocks, (e_i,), w.agent_pos[e_i, a_i])
         energy_state = active.view(np.uint8) + attempted.view(np.uint8)  # attempted => active
         energy, depleted = self.drain_battery(attempted, active, energy_state)
         near = self.near_dynamic_obstacles(active)
@@ -757,8 +756,10 @@ class CoverageCore:
             counts = self._knowledge.counts[sel]
             flat = counts.reshape(n_env * k, *counts.shape[2:])
             cov = self._mapper.crop(flat, rows * k + np.arange(k), pos)
-        free = self._mapper.crop(self._free_blocks[sel], rows, pos)
-        return np.stack([cov, free], axis=2)
+        out = np.empty((n_env, k, 2, *cov.shape[2:]), dtype=np.float32)
+        out[:, :, 0] = cov
+        out[:, :, 1] = self._mapper.crop(self._free_blocks[sel], rows, pos)
+        return out
 
     def _windows(self, sel: slice | np.ndarray) -> np.ndarray:
         """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from the strided view of

@@ -69,3 +69,14 @@ def test_bench_env_stages_flag(capsys: pytest.CaptureFixture[str]) -> None:
     assert bench.run(args) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["stage_us_per_step"]["step"] > 0
+
+
+def test_bench_env_set_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser()
+    bench.add_arguments(parser)
+    argv = ["--num-envs", "2", "--steps", "2", "--pz-steps", "2", "--repeats", "1", "--json"]
+    assert bench.run(parser.parse_args([*argv, "--set", "comm_range=1", "--set", "height=12"])) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["overrides"] == ["comm_range=1", "height=12"] and out["grid"] == [12, 10]
+    with pytest.raises(ValueError, match="EnvConfig field"):
+        bench.run(parser.parse_args([*argv, "--set", "no_such_field=1"]))
