@@ -6,7 +6,9 @@ path lengths over passable cells; `UNREACHABLE` marks cells with no path (and im
 
 from __future__ import annotations
 
-from collections import deque
+import heapq
+import math
+from collections import OrderedDict, deque
 from collections.abc import Sequence
 
 import numpy as np
@@ -104,28 +106,204 @@ def bfs_path(allowed: np.ndarray, start: int, goal: int, width: int) -> list[int
     raise ValueError(f"no path from cell {start} to cell {goal}")
 
 
-class DistanceCache:
-    """All-pairs distances of one env's passable map, recomputed only when the map changes."""
+class Distances:
+    """BFS distance rows of one env's passable map, computed on demand and cached.
 
-    def __init__(self) -> None:
-        self._key: bytes | None = None
-        self._dist: np.ndarray | None = None
+    Replaces an all-pairs (N,N) table, which on a 63x161 map is 100 M entries: a row is one
+    BFS from a cell (`scipy.sparse.csgraph.dijkstra`, unit weights), optionally bounded by a
+    `limit` (cells farther than it read `UNREACHABLE`, like unreachable ones), so near
+    targets cost a small ball instead of the whole map. At most `max_rows` rows are kept
+    (least recently used dropped first); `set_map` clears them when the map changes.
+    Distances are symmetric: row(a)[b] == row(b)[a].
+    """
 
-    def get(self, passable: np.ndarray) -> np.ndarray:
-        """(N,N) int32 all-pairs distances over `passable` (H,W) bool."""
-        key = np.packbits(passable).tobytes() + str(passable.shape).encode()
-        if self._dist is None or key != self._key:
-            self._dist = all_pairs_distances(passable)
-            self._key = key
-        return self._dist
+    def __init__(self, max_rows: int = 256) -> None:
+        if max_rows < 1:
+            raise ValueError(f"max_rows must be >= 1, got {max_rows}")
+        self.max_rows = int(max_rows)
+        self._passable: np.ndarray | None = None
+        self._graph: sparse.csr_matrix | None = None
+        self._labels: np.ndarray | None = None
+        self._rows: OrderedDict[int, tuple[float, np.ndarray]] = OrderedDict()
+
+    def set_map(self, passable: np.ndarray) -> None:
+        """Use `passable` (H,W) bool from now on; cached rows are kept only if it is the
+        map already in use."""
+        if self._passable is not None and np.array_equal(self._passable, passable):
+            return
+        self._passable = np.array(passable, dtype=bool)
+        g = grid_graph(self._passable)
+        self._graph = (g + g.T).tocsr()  # directed search on a symmetric graph is faster
+        self._labels = None
+        self._rows.clear()
+
+    @property
+    def passable(self) -> np.ndarray:
+        """(H,W) bool map in use (read-only view)."""
+        if self._passable is None:
+            raise RuntimeError("Distances.set_map was never called")
+        out = self._passable.view()
+        out.flags.writeable = False
+        return out
+
+    @property
+    def size(self) -> int:
+        """N, the number of cells."""
+        return int(self.passable.size)
+
+    def row(self, cell: int, limit: float = math.inf) -> np.ndarray:
+        """(N,) int32 distances from `cell`, exact up to `limit` steps (farther cells and
+        unreachable ones read `UNREACHABLE`). Read-only; do not modify."""
+        cell = int(cell)
+        hit = self._rows.get(cell)
+        if hit is not None and hit[0] >= limit:
+            self._rows.move_to_end(cell)
+            return hit[1]
+        passable = self.passable
+        if limit >= passable.size:
+            limit = math.inf
+        if not passable.ravel()[cell]:
+            out = distances_from(passable, [cell])[0]  # opens the source itself
+            if limit < math.inf:
+                out[out > limit] = UNREACHABLE
+        else:
+            d = csgraph.dijkstra(
+                self._graph, directed=True, unweighted=True, indices=cell, limit=limit
+            )
+            out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+        out.flags.writeable = False
+        self._rows[cell] = (limit, out)
+        self._rows.move_to_end(cell)
+        while len(self._rows) > self.max_rows:
+            self._rows.popitem(last=False)
+        return out
+
+    def toward(self, target: int, near: int) -> np.ndarray:
+        """Row of `target`, exact at least for cells within 2 steps of `near` (the bound
+        grows 4x until it covers d(target, near) + 2); for moving an agent at `near`."""
+        w = self.passable.shape[1]
+        (r0, c0), (r1, c1) = divmod(int(target), w), divmod(int(near), w)
+        limit = float(2 * (abs(r0 - r1) + abs(c0 - c1)) + 8)
+        while True:
+            out = self.row(target, limit)
+            if limit >= self.size or out[near] + 2 <= limit:
+                return out
+            limit *= 4
+
+    def distance(self, a: int, b: int) -> int:
+        """Exact BFS distance between cells a and b (`UNREACHABLE` if none)."""
+        return int(self.toward(a, b)[b])
+
+    def labels(self) -> np.ndarray:
+        """(N,) int32 connected-component label of each cell (impassable cells get labels of
+        their own); two passable cells are connected iff their labels agree."""
+        if self._labels is None:
+            self.passable  # noqa: B018 -- raises when no map is set
+            _, lab = csgraph.connected_components(self._graph, directed=False)
+            self._labels = lab.astype(np.int32)
+        return self._labels
+
+
+def match_targets(
+    dist: Distances,
+    sources: np.ndarray,
+    cand: np.ndarray,
+    fixed: dict[int, np.ndarray] | None = None,
+    spread: tuple[int, float] | None = None,
+    radius: int = 16,
+) -> np.ndarray:
+    """Greedy matching of agents at `sources` (k,) flat cells to targets `cand` (T,) flat
+    cells in increasing order: repeatedly the (agent, target) pair of least BFS distance
+    among unmatched agents and unclaimed targets is fixed (ties: lower agent, then lower
+    target index), as `assign_targets` does on the full (k,T) cost matrix, with the same
+    result. `fixed` maps an agent index to its own (N,) distance row (e.g. a detour row).
+
+    spread (r, w): after each pick, every target at distance d < r from the taken one costs
+    the remaining agents w * (r - d) more (Burgard-style spreading).
+
+    Rows are bounded BFS balls (first `radius`, then 4x larger while an agent has no
+    unclaimed target inside its ball and a pair outside could still be the cheapest), so
+    near targets never cost a whole-map search. Returns (k,) int64 index into cand, -1 for
+    agents with no reachable unclaimed target.
+    """
+    k, t_count = len(sources), len(cand)
+    out = np.full(k, -1, dtype=np.int64)
+    if k == 0 or t_count == 0:
+        return out
+    fixed = fixed or {}
+    claimed = np.zeros(t_count, dtype=bool)
+    pen = np.zeros(t_count, dtype=np.float64)
+    costs: list[np.ndarray] = [np.zeros(0)] * k  # per agent: sorted finite costs ...
+    order: list[np.ndarray] = [np.zeros(0, dtype=np.int64)] * k  # ... and their targets
+    ptr = [0] * k
+    lim = [math.inf] * k
+    # heap entries: (key, agent, target, base cost, is the agent's next list entry);
+    # a key is a lower bound of the pair's cost, a target of -1 marks an exhausted ball
+    heap: list[tuple[float, int, int, float, bool]] = []
+
+    def load(i: int, limit: float) -> None:
+        if i in fixed:
+            row, limit = fixed[i], math.inf
+        else:
+            row = dist.row(int(sources[i]), limit)
+            if limit >= dist.size:
+                limit = math.inf
+        d = row[cand]
+        idx = np.flatnonzero(d < UNREACHABLE)
+        srt = np.lexsort((idx, d[idx]))
+        old = lim[i] if costs[i].size or ptr[i] else -1.0
+        costs[i], order[i], lim[i] = d[idx][srt].astype(np.float64), idx[srt], limit
+        ptr[i] = int(np.searchsorted(costs[i], old, side="right")) if old >= 0 else 0
+
+    def push_next(i: int) -> None:
+        p, c, o = ptr[i], costs[i], order[i]
+        while p < len(o) and claimed[o[p]]:
+            p += 1
+        ptr[i] = p
+        if p < len(o):
+            heapq.heappush(heap, (float(c[p]), i, int(o[p]), float(c[p]), True))
+        elif lim[i] < math.inf:
+            heapq.heappush(heap, (lim[i] + 1.0, i, -1, 0.0, False))
+
+    for i in range(k):
+        load(i, float(radius))
+        push_next(i)
+    left = k
+    while heap and left:
+        key, i, t, base, front = heapq.heappop(heap)
+        if out[i] >= 0:
+            continue
+        if t < 0:  # the ball is used up: search 4x farther
+            load(i, lim[i] * 4)
+            push_next(i)
+            continue
+        if front:
+            ptr[i] += 1
+            push_next(i)  # the rest of the list costs at least its next entry
+        if claimed[t]:
+            continue
+        true = base + pen[t]
+        if true > key:
+            heapq.heappush(heap, (true, i, t, base, False))
+            continue
+        out[i] = t
+        claimed[t] = True
+        left -= 1
+        if spread is not None:
+            r, w = spread
+            d = dist.row(int(cand[t]), float(r))[cand]
+            near = d < r
+            pen[near] += w * (r - d[near])
+    return out
 
 
 def detour_rows(
-    dist: np.ndarray, passable: np.ndarray, dyn: np.ndarray, pos: np.ndarray, agents: np.ndarray
+    dist: np.ndarray | Distances,
+    passable: np.ndarray, dyn: np.ndarray, pos: np.ndarray, agents: np.ndarray
 ) -> np.ndarray:
     """(len(agents),N) int32 distances from the cells of `agents` (indices into pos (k,)) on
     `passable` (H,W) with the dynamic obstacles `dyn` (N,) and the other agents blocked; where
-    that leaves a cell unreachable, its static distance `dist` (N,N) plus H + W (so reachable
+    that leaves a cell unreachable, its static distance (`dist`: (N,N) table or `Distances`) plus H + W (so reachable
     targets come first). Used for agents that are blocked, to pick targets they can reach."""
     shape = passable.shape
     out = np.empty((len(agents), passable.size), dtype=np.int32)
@@ -133,7 +311,8 @@ def detour_rows(
         open_ = passable.ravel() & ~dyn
         open_[np.delete(pos, i)] = False
         d = distances_from(open_.reshape(shape), [int(pos[i])])[0]
-        far = np.minimum(dist[pos[i]].astype(np.int64) + sum(shape), UNREACHABLE)
+        base = dist[pos[i]] if isinstance(dist, np.ndarray) else dist.row(int(pos[i]))
+        far = np.minimum(base.astype(np.int64) + sum(shape), UNREACHABLE)
         out[row] = np.where(d < UNREACHABLE, d, far)
     return out
 
@@ -168,7 +347,7 @@ def assign_targets(cost: np.ndarray, share_when_short: bool = False) -> np.ndarr
 
 
 def plan_moves(
-    dist: np.ndarray,
+    dist: np.ndarray | Distances,
     neighbours: np.ndarray,
     passable: np.ndarray,
     pos: np.ndarray,
@@ -182,7 +361,7 @@ def plan_moves(
 ) -> np.ndarray:
     """One env's actions (k,) int64 taking each agent one step towards its target.
 
-    dist (N,N) int32 distances on the planner's map; neighbours (N,4) from `neighbour_table`;
+    dist: distances on the planner's map, an (N,N) int32 table or a `Distances`; neighbours (N,4) from `neighbour_table`;
     passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 =
     none); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
     visits (N,) int (prefers uncovered cells between equal steps); stuck (k,) int64 consecutive
@@ -219,6 +398,10 @@ def plan_moves(
     if dyn_cells.size:
         nb = neighbours[dyn_cells].ravel()
         reach[nb[nb >= 0]] = True
+    def toward(t: int, near: int) -> np.ndarray:
+        # (N,) distances to t, exact within 2 steps of `near`
+        return dist[t] if isinstance(dist, np.ndarray) else dist.toward(t, near)
+
     holder = {int(p): i for i, p in enumerate(pos)}
     claimed: set[int] = set()
     leaving: dict[int, int] = {}  # cell -> where its (lower-index) agent surely goes
@@ -250,7 +433,8 @@ def plan_moves(
         if t < 0 or t == cur or not mask[i, :4].any():
             continue
         steps = [int(neighbours[cur, a]) for a in MOVES if mask[i, a]]
-        steps = [n for n in steps if dist[n, t] == dist[cur, t] - 1 and not dyn[n]]
+        row = toward(t, cur)
+        steps = [n for n in steps if row[n] == row[cur] - 1 and not dyn[n]]
         idle = [holder[n] for n in steps if n in holder and targets[holder[n]] < 0]
         if steps and len(idle) == len(steps):
             for j in idle:
@@ -281,7 +465,8 @@ def plan_moves(
             adjacent = neighbours[cur][neighbours[cur] >= 0]
             if options and dyn[adjacent].any():
                 away = t if t >= 0 else cur
-                choice = _back_off(cur, away, options, neighbours, dist, dyn_rc, width)
+                row = toward(away, cur)
+                choice = _back_off(cur, options, neighbours, row, dyn_rc, width)
             if choice >= 0:
                 take(i, cur, choice)
             continue
@@ -294,9 +479,9 @@ def plan_moves(
             stuck[i] = 0
             if i in yield_to and options:
                 # step off the other agent's way: to a cell no nearer its target if possible
-                away = yield_to[i]
-                choice = max(options, key=lambda a: (dist[neighbours[cur, a], away]
-                                                     >= dist[cur, away], -a))  # fmt: skip
+                row = toward(yield_to[i], cur)
+                choice = max(options, key=lambda a: (row[neighbours[cur, a]] >= row[cur],
+                                                     -a))  # fmt: skip
             elif dyn_rc.size and options:
                 choice = _give_room(cur, options, neighbours, dyn_rc, width)
                 if choice >= 0:
@@ -305,8 +490,9 @@ def plan_moves(
             if choice >= 0:
                 take(i, cur, choice)
             continue
-        d_cur = int(dist[cur, t])
-        best = [a for a in options if dist[neighbours[cur, a], t] == d_cur - 1]
+        row = toward(t, cur)
+        d_cur = int(row[cur])
+        best = [a for a in options if row[neighbours[cur, a]] == d_cur - 1]
         if best:
             choice = min(best, key=lambda a: (reach[neighbours[cur, a]],
                                               visits[neighbours[cur, a]] > 0, a))  # fmt: skip
@@ -326,11 +512,11 @@ def plan_moves(
             choice < 0 and options and stuck[i] >= _BACKOFF_AFTER and dyn_rc.size
             and any(dyn[neighbours[cur, a]] for a in MOVES
                     if mask[i, a] and neighbours[cur, a] >= 0
-                    and dist[neighbours[cur, a], t] == d_cur - 1)
+                    and row[neighbours[cur, a]] == d_cur - 1)
         ):  # fmt: skip
             # a dynamic obstacle holds the next cell and may have no way out but through this
             # agent (a dead end): back off so it can leave, then keep clear for a while
-            choice = _back_off(cur, t, options, neighbours, dist, dyn_rc, width)
+            choice = _back_off(cur, options, neighbours, row, dyn_rc, width)
             if choice >= 0:
                 hold[i] = _BACKOFF_HOLD
         if choice < 0 and options and stuck[i] >= _RANDOM_AFTER:
@@ -347,15 +533,14 @@ def plan_moves(
 
 def _back_off(
     cur: int,
-    target: int,
     options: list[int],
     neighbours: np.ndarray,
-    dist: np.ndarray,
+    to_target: np.ndarray,
     dyn_rc: np.ndarray,
     width: int,
 ) -> int:
-    """The option (move action) to a cell from which `target` stays reachable on `dist`
-    (N,N) and that is farthest (Manhattan) from the nearest dynamic obstacle `dyn_rc` (m',2),
+    """The option (move action) to a cell from which the target stays reachable
+    (`to_target` (N,): distances to it, exact near `cur`) and that is farthest (Manhattan) from the nearest dynamic obstacle `dyn_rc` (m',2),
     if farther than `cur`; ties: nearer the target, then the lower action. -1 when none."""
 
     def gap(cell: int) -> int:
@@ -363,12 +548,12 @@ def _back_off(
         return int(np.abs(dyn_rc - np.array([r, c])).sum(-1).min())
 
     now = gap(cur)
-    ok = [a for a in options if dist[neighbours[cur, a], target] < UNREACHABLE]
+    ok = [a for a in options if to_target[neighbours[cur, a]] < UNREACHABLE]
     ok = [a for a in ok if gap(int(neighbours[cur, a])) > now]
     if not ok:
         return -1
     return min(ok, key=lambda a: (-gap(int(neighbours[cur, a])),
-                                  int(dist[neighbours[cur, a], target]), a))  # fmt: skip
+                                  int(to_target[neighbours[cur, a]]), a))  # fmt: skip
 
 
 def _give_room(

@@ -51,12 +51,12 @@ from covermarl.env.types import Observation, World
 from covermarl.planners._grid import (
     UNREACHABLE,
     BatchPlanner,
-    DistanceCache,
+    Distances,
     agent_cells,
-    assign_targets,
     detour_rows,
     distances_from,
     dynamic_cells,
+    match_targets,
     plan_moves,
 )
 from covermarl.planners.stc import Cell, stc_path
@@ -158,6 +158,88 @@ def _refine(
     return out
 
 
+def _movable(out: np.ndarray, donor: int, receiver: int, is_start: np.ndarray) -> int:
+    """A flat cell of region `donor` beside region `receiver` (H,W labels `out`) whose move
+    leaves the donor connected (not a start cell), the one nearest the receiver's side
+    first (lowest index); -1 when none."""
+    flat = out.ravel()
+    near = np.zeros(out.shape, dtype=bool)
+    for nb in _neighbour_labels(out):
+        near |= nb == receiver
+    for cell in np.flatnonzero(near.ravel() & (flat == donor) & ~is_start):
+        rest = out == donor
+        rest.ravel()[cell] = False
+        if ndimage.label(rest, structure=_NEIGHBOURS_4)[1] == 1:
+            return int(cell)
+    return -1
+
+
+def _balance_chains(out: np.ndarray, starts: np.ndarray, max_chains: int) -> np.ndarray:
+    """Even out region sizes (H,W labels `out`, in place) where single moves cannot: the
+    largest region passes one cell to a neighbour, which passes one on, and so on along a
+    shortest chain of adjacent regions to one at least 2 cells smaller, so only the two ends
+    change size. Each region stays connected; stops when sizes differ by at most 1, no chain
+    exists, or after `max_chains` chains."""
+    k = len(starts)
+    w = out.shape[1]
+    is_start = np.zeros(out.size, dtype=bool)
+    is_start[starts[:, 0] * w + starts[:, 1]] = True
+    for _ in range(max_chains):
+        sizes = np.bincount(out[out >= 0], minlength=k)
+        if sizes.max() - sizes.min() <= 1:
+            break
+        adj = np.zeros((k, k), dtype=bool)
+        for nb in _neighbour_labels(out):
+            both = (out >= 0) & (nb >= 0) & (out != nb)
+            adj[out[both], nb[both]] = True
+        done = False
+        for donor in np.argsort(-sizes, kind="stable"):
+            if sizes[donor] < sizes.min() + 2:
+                break
+            # breadth-first over regions; an edge a -> b is usable if a can spare a cell to b
+            prev = {int(donor): -1}
+            queue = [int(donor)]
+            moves: dict[int, int] = {}  # region -> cell it passes to the next region
+            goal = -1
+            while queue and goal < 0:
+                nxt = []
+                for a_ in queue:
+                    for b_ in np.flatnonzero(adj[a_]).tolist():
+                        if b_ in prev:
+                            continue
+                        cell = _movable(out, a_, b_, is_start)
+                        if cell < 0:
+                            continue
+                        prev[b_], moves[b_] = a_, cell
+                        if sizes[b_] <= sizes[donor] - 2:
+                            goal = b_
+                            break
+                        nxt.append(b_)
+                    if goal >= 0:
+                        break
+                queue = nxt
+            if goal < 0:
+                continue
+            chain = [goal]
+            while prev[chain[-1]] != int(donor):
+                chain.append(prev[chain[-1]])
+            # pass cells from the donor end first; recheck each (earlier moves change shapes)
+            ok = True
+            for b_ in reversed(chain):
+                a_ = prev[b_]
+                cell = _movable(out, a_, b_, is_start)
+                if cell < 0:
+                    ok = False
+                    break
+                out.ravel()[cell] = b_
+            done = ok
+            if done:
+                break
+        if not done:
+            break
+    return out
+
+
 def darp_regions(
     static: np.ndarray, starts: np.ndarray, iterations: int = 100, refine_moves: int = 400
 ) -> np.ndarray:
@@ -203,6 +285,54 @@ def darp_regions(
     return _refine(best.copy(), dist, starts, refine_moves)
 
 
+def _coarse_plan(
+    static: np.ndarray, starts: np.ndarray, iterations: int
+) -> tuple[np.ndarray, list[list[Cell]]] | None:
+    """DARP on the 2x2 coarse grid when every coarse cell is wholly free or wholly blocked
+    (None otherwise): each region is then a union of coarse cells, so its STC cycle visits
+    every cell once and the path takes size - 1 steps. An agent sharing its start's coarse
+    cell with a lower-index agent seeds its region at a free 4-neighbour in an adjacent
+    coarse cell no start holds, and its path begins with that step (None when none)."""
+    h, w = static.shape
+    if h % 2 or w % 2:
+        return None
+    blocks = static.reshape(h // 2, 2, w // 2, 2)
+    coarse = blocks.all(axis=(1, 3))
+    if not (coarse | ~blocks.any(axis=(1, 3))).all():
+        return None
+    k = len(starts)
+    cells = [(int(r), int(c)) for r, c in starts]
+    seeds: list[Cell] = []  # fine cell where each agent's STC path starts
+    owners = {(r // 2, c // 2) for r, c in cells}
+    used: set[Cell] = set()
+    for r, c in cells:
+        if (r // 2, c // 2) not in used:
+            used.add((r // 2, c // 2))
+            seeds.append((r, c))
+            continue
+        # step out of the shared coarse cell: up/down/left/right of the start, in order
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            rr, cc = r + dr, c + dc
+            cell = (rr // 2, cc // 2)
+            ok = 0 <= rr < h and 0 <= cc < w and not static[rr, cc]
+            if ok and cell != (r // 2, c // 2) and cell not in owners and cell not in used:
+                used.add(cell)
+                seeds.append((rr, cc))
+                break
+        else:
+            return None
+    seed_arr = np.array(seeds, dtype=np.int64)
+    coarse_regions = darp_regions(coarse, seed_arr // 2, iterations=iterations)
+    coarse_regions = _balance_chains(coarse_regions, seed_arr // 2, max_chains=4 * k)
+    regions = np.kron(coarse_regions, np.ones((2, 2), dtype=np.int64))
+    regions[static] = -1
+    paths = []
+    for i in range(k):
+        path = stc_path(regions == i, seeds[i])
+        paths.append(path if seeds[i] == cells[i] else [cells[i], *path])
+    return regions, paths
+
+
 def darp_plan(
     static: np.ndarray, starts: np.ndarray, iterations: int = 100, rebalance_rounds: int = 3
 ) -> tuple[np.ndarray, list[list[Cell]]]:
@@ -214,8 +344,16 @@ def darp_plan(
     k, w = len(starts), static.shape[1]
     cells = [(int(r), int(c)) for r, c in starts]
 
+    memo: dict[tuple[int, bytes], list[Cell]] = {}  # rounds leave most regions unchanged
+
+    def path_of(region: np.ndarray, i: int) -> list[Cell]:
+        key = (i, np.packbits(region).tobytes())
+        if key not in memo:
+            memo[key] = stc_path(region, cells[i])
+        return memo[key]
+
     def plan(regions: np.ndarray) -> tuple[list[list[Cell]], np.ndarray]:
-        paths = [stc_path(regions == i, cells[i]) for i in range(k)]
+        paths = [path_of(regions == i, i) for i in range(k)]
         return paths, np.array([len(p) - 1 for p in paths], dtype=np.int64)
 
     regions = darp_regions(static, starts, iterations=iterations)
@@ -228,6 +366,9 @@ def darp_plan(
         if new_steps.max() >= steps.max():
             break
         regions, paths, steps = moved, new_paths, new_steps
+    coarse = _coarse_plan(np.asarray(static, dtype=bool), starts, iterations)
+    if coarse is not None and max(len(p) for p in coarse[1]) < max(len(p) for p in paths):
+        return coarse
     return regions, paths
 
 
@@ -251,7 +392,7 @@ class DarpPlanner(BatchPlanner):
             raise ValueError(f"rebalance_rounds must be >= 0, got {rebalance_rounds}")
         self.iterations = int(iterations)
         self.rebalance_rounds = int(rebalance_rounds)
-        self._caches: list[DistanceCache] = []
+        self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
         self._flat: list[list[np.ndarray]] = []  # paths as flat cells
@@ -264,7 +405,7 @@ class DarpPlanner(BatchPlanner):
     def _resize(self, num_envs: int) -> None:
         super()._resize(num_envs)
         k, h, w = self.config.n_agents, self.config.height, self.config.width
-        self._caches = [DistanceCache() for _ in range(num_envs)]
+        self._dists = [Distances(max_rows=4 * k + 16) for _ in range(num_envs)]
         self._regions = [np.full((h, w), -1, dtype=np.int64) for _ in range(num_envs)]
         self._paths = [[[] for _ in range(k)] for _ in range(num_envs)]
         self._flat = [[np.zeros(0, dtype=np.int64) for _ in range(k)] for _ in range(num_envs)]
@@ -307,7 +448,7 @@ class DarpPlanner(BatchPlanner):
         self,
         e: int,
         i: int,
-        dist: np.ndarray,
+        dist: Distances,
         passable: np.ndarray,
         dyn: np.ndarray,
         pos: np.ndarray,
@@ -319,7 +460,8 @@ class DarpPlanner(BatchPlanner):
         path, p = self._flat[e][i], int(self._ptr[e, i])
         deferred = self._deferred[e][i]
         # covered cells are done; cells walled in by agents with empty batteries never will be
-        gone = (visits[path] > 0) | (dist[pos[i], path] >= UNREACHABLE)
+        labels = dist.labels()
+        gone = (visits[path] > 0) | (labels[path] != labels[pos[i]])
         while p < len(path) and gone[p]:
             p += 1
         target = -1
@@ -328,7 +470,7 @@ class DarpPlanner(BatchPlanner):
             blocked = bool(dyn[cell])
             if not blocked and self._stuck[e, i] > 0:
                 row = detour_rows(dist, passable, dyn, pos, np.array([i]))[0]
-                blocked = bool(row[cell] > dist[pos[i], cell])  # blockers cut the short way
+                blocked = bool(row[cell] > dist.distance(int(pos[i]), cell))  # blockers cut the way
             self._wait[e, i] = self._wait[e, i] + 1 if blocked else 0
             if self._wait[e, i] > _PATIENCE:
                 deferred.append(cell)
@@ -346,10 +488,11 @@ class DarpPlanner(BatchPlanner):
                     target = int(later[ok[0]])
         self._ptr[e, i] = p
         if target < 0 and deferred:
-            deferred[:] = [c for c in deferred if visits[c] == 0 and dist[pos[i], c] < UNREACHABLE]
+            deferred[:] = [c for c in deferred if visits[c] == 0 and labels[c] == labels[pos[i]]]
             if deferred:
                 free = [c for c in deferred if not dyn[c]] or deferred
-                target = min(free, key=lambda c: (int(dist[pos[i], c]), c))
+                row = dist.row(int(pos[i]))
+                target = min(free, key=lambda c: (int(row[c]), c))
         return target
 
     def _help(
@@ -357,7 +500,7 @@ class DarpPlanner(BatchPlanner):
         e: int,
         obs: Observation,
         world: World,
-        dist: np.ndarray,
+        dist: Distances,
         passable: np.ndarray,
         dyn: np.ndarray,
         pos: np.ndarray,
@@ -366,7 +509,7 @@ class DarpPlanner(BatchPlanner):
     ) -> None:
         """Greedy fallback, in place on `targets` (k,): agents of env e whose path is done
         (target -1, alive, able to move) are matched to the nearest uncovered free cells no
-        other agent targets (`assign_targets`, blocked agents measuring around obstacles), as
+        other agent targets (`match_targets`, blocked agents measuring around obstacles), as
         in `covermarl.planners.greedy`, instead of idling while cells are left."""
         idle = np.flatnonzero((targets < 0) & world.alive[e] & obs.mask[e, :, :4].any(-1))
         if not idle.size:
@@ -376,21 +519,18 @@ class DarpPlanner(BatchPlanner):
         cand = np.flatnonzero(passable.ravel() & (visits == 0) & ~dyn & ~taken)
         if not cand.size:
             return
-        rows = dist[pos[idle]]  # (k',N)
         blocked = np.flatnonzero(self._stuck[e, idle] > 0)
-        if blocked.size:
-            rows = rows.copy()
-            rows[blocked] = detour_rows(dist, passable, dyn, pos, idle[blocked])
-        cost = rows[:, cand].astype(np.float64)  # (k',T)
-        cost[cost >= UNREACHABLE] = np.inf
-        pick = assign_targets(cost)
+        rows = detour_rows(dist, passable, dyn, pos, idle[blocked])
+        fixed = {int(b): rows[j] for j, b in enumerate(blocked)}
+        pick = match_targets(dist, pos[idle], cand, fixed)
         targets[idle] = np.where(pick >= 0, cand[np.maximum(pick, 0)], -1)
 
     def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
         passable = ~world.static[e]
         dead = ~world.alive[e]
         passable[world.agent_pos[e, dead, 0], world.agent_pos[e, dead, 1]] = False
-        dist = self._caches[e].get(passable)
+        dist = self._dists[e]
+        dist.set_map(passable)
         visits = world.visits[e].ravel()
         k = self.config.n_agents
         dyn = dynamic_cells(world, e)

@@ -20,7 +20,7 @@ import numpy as np
 
 from covermarl.env.config import EnvConfig
 from covermarl.env.types import Observation, World
-from covermarl.planners._grid import UNREACHABLE, dilate_unknown, dynamic_cells
+from covermarl.planners._grid import Distances, dilate_unknown, dynamic_cells, match_targets
 from covermarl.planners.greedy import GreedyPlanner
 
 
@@ -48,7 +48,6 @@ class FrontierPlanner(GreedyPlanner):
         self.spread_weight = float(spread_weight)
         h, w = env_config.height, env_config.width
         self._known = np.zeros((0, h, w), dtype=bool)
-        self._dist: np.ndarray | None = None  # distances of the env being planned
 
     def _resize(self, num_envs: int) -> None:
         super()._resize(num_envs)
@@ -95,21 +94,11 @@ class FrontierPlanner(GreedyPlanner):
         dyn[hidden[:, 0] * w + hidden[:, 1]] = False
         return dyn
 
-    def _assign(self, dist: np.ndarray, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
+    def _assign(
+        self, dist: Distances, sources: np.ndarray, cand: np.ndarray, fixed: dict[int, np.ndarray]
+    ) -> np.ndarray:
         """Burgard-style matching: after each pair is fixed, targets within `spread_radius`
         of the taken target cost the remaining agents more (see the module docstring)."""
-        cost = self._costs(rows, cand)
-        k = cost.shape[0]
-        out = np.full(k, -1, dtype=np.int64)
-        c = cost.copy()
-        for _ in range(k):
-            i, t = divmod(int(np.argmin(c)), c.shape[1])
-            if not np.isfinite(c[i, t]):
-                break
-            out[i] = t
-            d = dist[cand[t], cand].astype(np.float64)
-            d[d >= UNREACHABLE] = np.inf
-            c += self.spread_weight * np.maximum(0.0, self.spread_radius - d)[None, :]
-            c[i, :] = np.inf
-            c[:, t] = np.inf
-        return out
+        return match_targets(
+            dist, sources, cand, fixed, spread=(self.spread_radius, self.spread_weight)
+        )

@@ -22,13 +22,12 @@ import numpy as np
 from covermarl.env.config import EnvConfig
 from covermarl.env.types import Observation, World
 from covermarl.planners._grid import (
-    UNREACHABLE,
     BatchPlanner,
-    DistanceCache,
+    Distances,
     agent_cells,
-    assign_targets,
     detour_rows,
     dynamic_cells,
+    match_targets,
     plan_moves,
 )
 
@@ -41,19 +40,20 @@ class GreedyPlanner(BatchPlanner):
 
     def __init__(self, env_config: EnvConfig, seed: int = 0) -> None:
         super().__init__(env_config, seed)
-        self._caches: list[DistanceCache] = []
+        self._dists: list[Distances] = []
         self._stuck = np.zeros((0, env_config.n_agents), dtype=np.int64)
         self._hold = np.zeros((0, env_config.n_agents), dtype=np.int64)  # back-off steps left
 
     def _resize(self, num_envs: int) -> None:
         super()._resize(num_envs)
-        self._caches = [DistanceCache() for _ in range(num_envs)]
+        rows = 4 * self.config.n_agents + 16  # the agents' and their targets' rows, and spare
+        self._dists = [Distances(max_rows=rows) for _ in range(num_envs)]
         self._stuck = np.zeros((num_envs, self.config.n_agents), dtype=np.int64)
         self._hold = np.zeros((num_envs, self.config.n_agents), dtype=np.int64)
 
     def _reset_env(self, e: int, obs: Observation, world: World) -> None:
         self._stuck[e] = 0
-        self._hold[e] = 0  # the distance cache notices a new map by itself
+        self._hold[e] = 0  # the distance rows notice a new map by themselves
 
     # --- what the planner knows (frontier overrides these) ------------------------------
     def _passable(self, e: int, world: World) -> np.ndarray:
@@ -72,22 +72,18 @@ class GreedyPlanner(BatchPlanner):
         """(N,) bool cells of the dynamic obstacles the planner knows about."""
         return dynamic_cells(world, e)
 
-    def _costs(self, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """(k,T) float cost of sending each agent to each target `cand` (T,), from its
-        distance row (k,N)."""
-        d = rows[:, cand].astype(np.float64)
-        d[d >= UNREACHABLE] = np.inf
-        return d
-
-    def _assign(self, dist: np.ndarray, rows: np.ndarray, cand: np.ndarray) -> np.ndarray:
-        """(k,) int64 index into `cand` per agent (-1 none); rows (k,N) the agents'
-        distances, dist (N,N) all pairs."""
-        return assign_targets(self._costs(rows, cand))
+    def _assign(
+        self, dist: Distances, sources: np.ndarray, cand: np.ndarray, fixed: dict[int, np.ndarray]
+    ) -> np.ndarray:
+        """(k,) int64 index into `cand` per agent at `sources` (k,) (-1 none); `fixed`
+        holds the distance rows of agents that measure around obstacles."""
+        return match_targets(dist, sources, cand, fixed)
 
     # --- one env -------------------------------------------------------------------------
     def _act_env(self, e: int, obs: Observation, world: World) -> np.ndarray:
         passable = self._passable(e, world)
-        dist = self._caches[e].get(passable)
+        dist = self._dists[e]
+        dist.set_map(passable)
         pos = agent_cells(world, e)
         dyn = self._dynamic(e, world)
         targets_mask = self._targets(e, world, passable)
@@ -98,13 +94,11 @@ class GreedyPlanner(BatchPlanner):
         targets = np.full(k, -1, dtype=np.int64)
         active = np.flatnonzero(world.alive[e] & obs.mask[e, :, :4].any(-1))
         if cand.size and active.size:
-            rows = dist[pos[active]]  # (k',N)
             # an agent blocked last step picks among targets it can reach around the others
             blocked = np.flatnonzero(self._stuck[e, active] > 0)
-            if blocked.size:
-                rows = rows.copy()
-                rows[blocked] = detour_rows(dist, passable, dyn, pos, active[blocked])
-            pick = self._assign(dist, rows, cand)
+            rows = detour_rows(dist, passable, dyn, pos, active[blocked])
+            fixed = {int(b): rows[j] for j, b in enumerate(blocked)}
+            pick = self._assign(dist, pos[active], cand, fixed)
             targets[active] = np.where(pick >= 0, cand[pick], -1)
         visits = world.visits[e].ravel()
         return plan_moves(

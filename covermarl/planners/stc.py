@@ -114,64 +114,103 @@ def _order_cost(order: np.ndarray, d: np.ndarray) -> int:
     return int(d[order[:-1], order[1:]].sum())
 
 
-def _two_opt(order: np.ndarray, d: np.ndarray) -> bool:
-    """Apply the best segment reversal of the open path `order` (first cell fixed) if it
-    shortens it; returns whether it did."""
+_WINDOW = 64  # moves only reach this far along the order (full search on short orders)
+_ROUNDS = 150  # at most so many improving moves per order
+
+
+def _two_opt(order: np.ndarray, d: np.ndarray, window: int = _WINDOW) -> bool:
+    """Apply the best segment reversal a[i+1..j] (j - i <= `window`) of the open path `order`
+    (first cell fixed) if it shortens it; returns whether it did. O(n * window) per move."""
     n = len(order)
     if n < 3:
         return False
-    p = d[np.ix_(order, order)]  # (n,n) distances in visiting order
-    edge = np.append(p[np.arange(n - 1), np.arange(1, n)], 0)  # edge[j] = d(a_j, a_j+1)
-    nxt = np.zeros((n - 1, n), dtype=np.int64)  # d(a_i+1, a_j+1), 0 when j is the end
-    nxt[:, : n - 1] = p[1:, 1:]
+    a = order
+    edge = np.append(d[a[:-1], a[1:]], 0)  # edge[j] = d(a_j, a_j+1), 0 at the end
+    i = np.arange(n - 1)[:, None]
+    j = i + np.arange(1, min(window, n - 1) + 1)[None, :]  # (n-1, L)
+    valid = j <= n - 1
+    j = np.minimum(j, n - 1)
+    after = np.minimum(j + 1, n - 1)
+    nxt = np.where(j + 1 <= n - 1, d[a[i + 1], a[after]], 0)
     # reversing a[i+1..j]: edges (i,i+1), (j,j+1) become (i,j), (i+1,j+1)
-    delta = p[: n - 1, :] + nxt - edge[: n - 1, None] - edge[None, :]
-    delta[np.tril_indices(n - 1, 0, n)] = 0  # j > i only
-    i, j = divmod(int(np.argmin(delta)), n)
-    if delta[i, j] >= 0:
+    delta = np.where(valid, d[a[i], a[j]] + nxt - edge[i] - edge[j], 0)
+    best = int(np.argmin(delta))  # ties: lowest i, then lowest j
+    bi, bo = divmod(best, delta.shape[1])
+    if delta[bi, bo] >= 0:
         return False
-    order[i + 1 : j + 1] = order[i + 1 : j + 1][::-1].copy()
+    bj = int(j[bi, bo])
+    order[bi + 1 : bj + 1] = order[bi + 1 : bj + 1][::-1].copy()
     return True
 
 
-def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3) -> bool:
+def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3, window: int = _WINDOW) -> bool:
     """Apply the best move of a segment of 1..max_len cells (either way round) to another
-    place in the open path `order` (first cell fixed) if it shortens it."""
+    place at most `window` positions away in the open path `order` (first cell fixed) if it
+    shortens it. O(n * window) per move."""
     n = len(order)
-    p = d[np.ix_(order, order)]
-    jj = np.arange(n)
+    a = order
     edge = np.zeros(n, dtype=np.int64)  # edge[j] = d(a_j, a_j+1), 0 at the end
-    edge[: n - 1] = p[jj[:-1], jj[1:]]
+    edge[: n - 1] = d[a[:-1], a[1:]]
     best = (0, -1, -1, -1, False)  # (delta, i, length, j, reversed)
     for length in range(1, min(max_len, n - 1) + 1):
         i = np.arange(1, n - length + 1)  # segment a[i..end], never the fixed first cell
         end = i + length - 1
         after = np.minimum(end + 1, n - 1)
         has_after = end + 1 < n
-        saved = p[i - 1, i] + np.where(has_after, p[end, after] - p[i - 1, after], 0)  # (S,)
+        saved = d[a[i - 1], a[i]] + np.where(
+            has_after, d[a[end], a[after]] - d[a[i - 1], a[after]], 0
+        )  # (S,)
+        # insertion points j (the segment goes between a_j and a_j+1), in increasing order
+        offs = np.r_[np.arange(-window - 1, -1), np.arange(length, length + window)]
+        j = i[:, None] + offs[None, :]  # (S, 2L)
+        ok = (j >= 0) & (j <= n - 1)
+        j = np.clip(j, 0, n - 1)
+        j1 = np.minimum(j + 1, n - 1)
+        last_pos = j == n - 1
 
-        def insertion(first: np.ndarray, last: np.ndarray) -> np.ndarray:
-            # (S,n): cost of putting the segment (first..last) between a_j and a_j+1
-            follow = np.zeros((len(first), n), dtype=np.int64)
-            follow[:, : n - 1] = p[last][:, 1:] - edge[None, : n - 1]
-            return p[first] + follow
+        def insertion(first: np.ndarray, last: np.ndarray, j: np.ndarray = j) -> np.ndarray:
+            # (S,2L): cost of putting the segment (first..last) between a_j and a_j+1
+            follow = np.where(last_pos, 0, d[a[last][:, None], a[j1]] - edge[j])
+            return d[a[first][:, None], a[j]] + follow
 
-        ok = (jj[None, :] < (i - 1)[:, None]) | (jj[None, :] > end[:, None])
         for rev, add in ((False, insertion(i, end)), (True, insertion(end, i))):
             delta = np.where(ok, add - saved[:, None], 0)
-            s_, j = divmod(int(np.argmin(delta)), n)
-            if delta[s_, j] < best[0]:
-                best = (int(delta[s_, j]), int(i[s_]), length, j, rev)
-    gain, i0, length, j, rev = best
+            s_, o = divmod(int(np.argmin(delta)), delta.shape[1])
+            if delta[s_, o] < best[0]:
+                best = (int(delta[s_, o]), int(i[s_]), length, int(j[s_, o]), rev)
+    gain, i0, length, jb, rev = best
     if gain >= 0:
         return False
     seg = order[i0 : i0 + length].copy()
     if rev:
         seg = seg[::-1]
     rest = np.concatenate([order[:i0], order[i0 + length :]])
-    at = j + 1 if j < i0 else j + 1 - length  # position in `rest` after a_j
+    at = jb + 1 if jb < i0 else jb + 1 - length  # position in `rest` after a_j
     order[:] = np.concatenate([rest[:at], seg, rest[at:]])
     return True
+
+
+def nearest_order(d: np.ndarray, first: int) -> np.ndarray:
+    """A visiting order (n,) of all n cells of the distance matrix d (n,n) from `first`: always
+    to the nearest unvisited cell, among equally near ones to the one with the fewest unvisited
+    4-neighbours (Warnsdorff's rule: cells that would be stranded go first), then the lowest
+    index (d's cells are in STC cycle order, so ties follow the cycle)."""
+    n = len(d)
+    adj = d == 1
+    free_nb = adj.sum(1).astype(np.int64)  # unvisited neighbours of each cell
+    seen = np.zeros(n, dtype=bool)
+    out = np.empty(n, dtype=np.int64)
+    cur = first
+    big = np.iinfo(np.int64).max // 4
+    for step in range(n):
+        out[step] = cur
+        seen[cur] = True
+        free_nb[adj[cur]] -= 1
+        if step == n - 1:
+            break
+        key = np.where(seen, big, d[cur].astype(np.int64) * (n + 8) * 8 + free_nb * (n + 8))
+        cur = int(np.argmin(key))
+    return out
 
 
 def improve_order(order: np.ndarray, d: np.ndarray, max_rounds: int = 500) -> np.ndarray:
@@ -212,18 +251,29 @@ def stc_path(region: np.ndarray, start: Cell, improve: bool = True) -> list[Cell
         raise ValueError(f"start {start} is not a cell of the region")
     if ndimage.label(region)[1] != 1:
         raise ValueError("region is not one 4-connected set of cells")
+    # work on the bounding box (corner on even coordinates, so the coarse grid stays aligned)
+    rows, cols = np.nonzero(region)
+    r0, c0 = int(rows.min()) & ~1, int(cols.min()) & ~1
+    box = region[r0 : int(rows.max()) + 1, c0 : int(cols.max()) + 1]
+    path = _box_path(box, (start[0] - r0, start[1] - c0), improve)
+    return [(r + r0, c + c0) for r, c in path]
+
+
+def _box_path(region: np.ndarray, start: Cell, improve: bool) -> list[Cell]:
+    """`stc_path` of a connected `region` (H,W) bool that fills its box."""
+    h, w = region.shape
     kept = [c for c in stc_cycle(region) if c[0] < h and c[1] < w and region[c]]
     s = kept.index(start)
     flat = np.array([r * w + c for r, c in kept], dtype=np.int64)
     d = distances_from(region, flat)[:, flat]  # (n,n) BFS distances inside the region
-    best: np.ndarray | None = None
-    for order in (
+    # the STC cycle either way round and the nearest-cell order; only the shortest of them
+    # is improved (improving all three cost 3x the time for rarely a shorter path)
+    orders = [
         np.r_[s:len(kept), 0:s],
         np.r_[s, s - 1 : -1 : -1, len(kept) - 1 : s : -1],
-    ):  # fmt: skip
-        if improve:
-            order = improve_order(order, d)
-        if best is None or _order_cost(order, d) < _order_cost(best, d):
-            best = order
-    assert best is not None
+        nearest_order(d, s),
+    ]  # fmt: skip
+    best = min(orders, key=lambda o: _order_cost(o, d))  # ties: the first
+    if improve:
+        best = improve_order(best, d, max_rounds=_ROUNDS)
     return _repair([kept[i] for i in best], region)
