@@ -26,6 +26,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "env": ("covermarl.env.bench", "agent-steps/s of the batched core vs the PettingZoo loop"),
     "replay": ("covermarl.cli.bench_replay", "sum-tree sample/update microseconds"),
     "train": ("covermarl.cli.bench_train", "env steps/s and updates/s of training"),
+    "planners": ("covermarl.cli.bench_planners", "seconds per episode of each planner, large maps"),
 }
 
 

@@ -42,6 +42,7 @@ EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
     **{f"steps_to_{x}": (int, type(None)) for x in M.THRESHOLDS},
     **{f"reached_{x}": (bool,) for x in M.THRESHOLDS},
     "lower_bound_steps": (int,),
+    "makespan_ratio": (int, float, type(None)),
     "moves": (int,),
     "revisits": (int,),
     "overlap_ratio": (int, float),
@@ -373,6 +374,7 @@ def format_table(reports: Sequence[dict[str, Any]]) -> str:
         ("steps to 95%", "steps_to_95", 1),
         ("steps to 100%", "steps_to_100", 1),
         ("bound", "lower_bound_steps", 1),
+        ("makespan/bound", "makespan_ratio", 3),
         ("overlap", "overlap_ratio", 3),
         ("collisions", "collisions", 2),
         ("return", "return", 1),
@@ -398,6 +400,7 @@ MARKDOWN_COLUMNS = (
     ("steps to 95%", "steps_to_95", 1),
     ("steps to 100%", "steps_to_100", 1),
     ("overlap ratio", "overlap_ratio", 3),
+    ("makespan / bound", "makespan_ratio", 3),
 )
 """(header, summary key, decimals) of `format_markdown`'s columns."""
 

@@ -8,7 +8,8 @@ Definitions (all documented in docs/evaluation.md):
 - steps_to_X (makespan) = first step count t with coverage >= X %; t = 0 is the reset state.
   Not reached within the episode = censored: `None` with `reached_X = False`.
 - lower bound = ceil((free - k) / k): each agent covers at most one new cell per step and the
-  k start cells are covered at reset.
+  k start cells are covered at reset (`covermarl.planners.makespan_lower_bound`).
+  makespan ratio = steps_to_100 / lower bound (1 when the bound is 0; None when censored).
 - overlap ratio = revisits / successful moves, a revisit being a successful move into a cell
   with V_tot >= 1; 0 when no agent moved.
 - collisions / near_obstacle = counts of -10 / -1 collision-term events over agents and steps;
@@ -50,6 +51,7 @@ SUMMARY_METRICS = (
     "battery_depletions",
     "return",
     "lower_bound_steps",
+    "makespan_ratio",
     *TERM_METRICS,
     "length",
 )
@@ -188,7 +190,10 @@ def episode_metrics(traj: Trajectory) -> dict[str, Any]:
         s = steps_to_coverage(traj, x)
         out[f"steps_to_{x}"] = s
         out[f"reached_{x}"] = s is not None
-    out["lower_bound_steps"] = lower_bound_steps(traj.free_cells, traj.n_agents)
+    lb = lower_bound_steps(traj.free_cells, traj.n_agents)
+    out["lower_bound_steps"] = lb
+    s100 = out["steps_to_100"]
+    out["makespan_ratio"] = None if s100 is None else (s100 / lb if lb else 1.0)
     out["moves"] = int(traj.moved.sum())
     out["revisits"] = revisits(traj)
     out["overlap_ratio"] = overlap_ratio(traj)

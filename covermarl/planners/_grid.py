@@ -114,13 +114,18 @@ class Distances:
     `limit` (cells farther than it read `UNREACHABLE`, like unreachable ones), so near
     targets cost a small ball instead of the whole map. At most `max_rows` rows are kept
     (least recently used dropped first); `set_map` clears them when the map changes.
+    Maps of at most `dense_cells` cells get the all-pairs table at once instead (as
+    before on the paper's 10x10 and 20x20 maps; 640 kB at 400 cells) and every row is
+    exact (`dense`).
     Distances are symmetric: row(a)[b] == row(b)[a].
     """
 
-    def __init__(self, max_rows: int = 256) -> None:
+    def __init__(self, max_rows: int = 256, dense_cells: int = 400) -> None:
         if max_rows < 1:
             raise ValueError(f"max_rows must be >= 1, got {max_rows}")
         self.max_rows = int(max_rows)
+        self.dense_cells = int(dense_cells)
+        self._dense: np.ndarray | None = None
         self._passable: np.ndarray | None = None
         self._graph: sparse.csr_matrix | None = None
         self._labels: np.ndarray | None = None
@@ -136,6 +141,15 @@ class Distances:
         self._graph = (g + g.T).tocsr()  # directed search on a symmetric graph is faster
         self._labels = None
         self._rows.clear()
+        self._dense = None
+        if passable.size <= self.dense_cells:
+            self._dense = all_pairs_distances(self._passable)
+            self._dense.flags.writeable = False
+
+    @property
+    def dense(self) -> bool:
+        """Whether every row is exact (the all-pairs table of a small map)."""
+        return self._dense is not None
 
     @property
     def passable(self) -> np.ndarray:
@@ -152,9 +166,12 @@ class Distances:
         return int(self.passable.size)
 
     def row(self, cell: int, limit: float = math.inf) -> np.ndarray:
-        """(N,) int32 distances from `cell`, exact up to `limit` steps (farther cells and
-        unreachable ones read `UNREACHABLE`). Read-only; do not modify."""
+        """(N,) int32 distances from `cell`, exact at least up to `limit` steps (farther
+        cells may read `UNREACHABLE`, as unreachable ones do; a cached row computed with a
+        larger limit is returned as it is). Read-only."""
         cell = int(cell)
+        if self._dense is not None:
+            return self._dense[cell]
         hit = self._rows.get(cell)
         if hit is not None and hit[0] >= limit:
             self._rows.move_to_end(cell)
@@ -181,6 +198,8 @@ class Distances:
     def toward(self, target: int, near: int) -> np.ndarray:
         """Row of `target`, exact at least for cells within 2 steps of `near` (the bound
         grows 4x until it covers d(target, near) + 2); for moving an agent at `near`."""
+        if self._dense is not None:
+            return self._dense[int(target)]
         w = self.passable.shape[1]
         (r0, c0), (r1, c1) = divmod(int(target), w), divmod(int(near), w)
         limit = float(2 * (abs(r0 - r1) + abs(c0 - c1)) + 8)
@@ -231,6 +250,8 @@ def match_targets(
     if k == 0 or t_count == 0:
         return out
     fixed = fixed or {}
+    if dist.dense and k * t_count <= 1 << 16:
+        return _match_dense(dist, sources, cand, fixed, spread)
     claimed = np.zeros(t_count, dtype=bool)
     pen = np.zeros(t_count, dtype=np.float64)
     costs: list[np.ndarray] = [np.zeros(0)] * k  # per agent: sorted finite costs ...
@@ -246,7 +267,7 @@ def match_targets(
             row, limit = fixed[i], math.inf
         else:
             row = dist.row(int(sources[i]), limit)
-            if limit >= dist.size:
+            if limit >= dist.size or dist.dense:
                 limit = math.inf
         d = row[cand]
         idx = np.flatnonzero(d < UNREACHABLE)
@@ -299,12 +320,16 @@ def match_targets(
 
 def detour_rows(
     dist: np.ndarray | Distances,
-    passable: np.ndarray, dyn: np.ndarray, pos: np.ndarray, agents: np.ndarray
+    passable: np.ndarray,
+    dyn: np.ndarray,
+    pos: np.ndarray,
+    agents: np.ndarray,
 ) -> np.ndarray:
     """(len(agents),N) int32 distances from the cells of `agents` (indices into pos (k,)) on
     `passable` (H,W) with the dynamic obstacles `dyn` (N,) and the other agents blocked; where
-    that leaves a cell unreachable, its static distance (`dist`: (N,N) table or `Distances`) plus H + W (so reachable
-    targets come first). Used for agents that are blocked, to pick targets they can reach."""
+    that leaves a cell unreachable, its static distance (`dist`: an (N,N) table or
+    `Distances`) plus H + W (so reachable targets come first). Used for agents that are
+    blocked, to pick targets they can reach."""
     shape = passable.shape
     out = np.empty((len(agents), passable.size), dtype=np.int32)
     for row, i in enumerate(agents):
@@ -346,6 +371,34 @@ def assign_targets(cost: np.ndarray, share_when_short: bool = False) -> np.ndarr
     return out
 
 
+def _match_dense(
+    dist: Distances,
+    sources: np.ndarray,
+    cand: np.ndarray,
+    fixed: dict[int, np.ndarray],
+    spread: tuple[int, float] | None,
+) -> np.ndarray:
+    """`match_targets` on the full (k,T) cost matrix (small maps: faster than the heap)."""
+    rows = np.stack([fixed[i] if i in fixed else dist.row(int(s)) for i, s in enumerate(sources)])
+    c = rows[:, cand].astype(np.float64)
+    c[c >= UNREACHABLE] = np.inf
+    if spread is None:
+        return assign_targets(c)
+    r, w = spread
+    out = np.full(len(sources), -1, dtype=np.int64)
+    for _ in range(len(sources)):
+        i, t = divmod(int(np.argmin(c)), c.shape[1])  # ties: lowest agent, then target
+        if not np.isfinite(c[i, t]):
+            break
+        out[i] = t
+        d = dist.row(int(cand[t]))[cand].astype(np.float64)
+        d[d >= UNREACHABLE] = np.inf
+        c += w * np.maximum(0.0, r - d)[None, :]
+        c[i, :] = np.inf
+        c[:, t] = np.inf
+    return out
+
+
 def plan_moves(
     dist: np.ndarray | Distances,
     neighbours: np.ndarray,
@@ -361,9 +414,10 @@ def plan_moves(
 ) -> np.ndarray:
     """One env's actions (k,) int64 taking each agent one step towards its target.
 
-    dist: distances on the planner's map, an (N,N) int32 table or a `Distances`; neighbours (N,4) from `neighbour_table`;
-    passable (H,W) bool that map; pos (k,) flat agent cells; targets (k,) flat cells (-1 =
-    none); mask (k,5) bool; dyn (N,) bool cells of the dynamic obstacles the planner knows;
+    dist: distances on the planner's map, an (N,N) int32 table or a `Distances`;
+    neighbours (N,4) from `neighbour_table`; passable (H,W) bool that map; pos (k,) flat
+    agent cells; targets (k,) flat cells (-1 = none); mask (k,5) bool; dyn (N,) bool cells
+    of the dynamic obstacles the planner knows;
     visits (N,) int (prefers uncovered cells between equal steps); stuck (k,) int64 consecutive
     blocked steps per agent, updated in place; rng for the last-resort random step; hold (k,)
     int64 steps each agent still keeps clear after backing off, updated in place (None: no
@@ -398,6 +452,7 @@ def plan_moves(
     if dyn_cells.size:
         nb = neighbours[dyn_cells].ravel()
         reach[nb[nb >= 0]] = True
+
     def toward(t: int, near: int) -> np.ndarray:
         # (N,) distances to t, exact within 2 steps of `near`
         return dist[t] if isinstance(dist, np.ndarray) else dist.toward(t, near)
@@ -540,8 +595,9 @@ def _back_off(
     width: int,
 ) -> int:
     """The option (move action) to a cell from which the target stays reachable
-    (`to_target` (N,): distances to it, exact near `cur`) and that is farthest (Manhattan) from the nearest dynamic obstacle `dyn_rc` (m',2),
-    if farther than `cur`; ties: nearer the target, then the lower action. -1 when none."""
+    (`to_target` (N,): distances to it, exact near `cur`) and that is farthest (Manhattan)
+    from the nearest dynamic obstacle `dyn_rc` (m',2), if farther than `cur`; ties: nearer
+    the target, then the lower action. -1 when none."""
 
     def gap(cell: int) -> int:
         r, c = divmod(cell, width)

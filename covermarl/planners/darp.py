@@ -297,7 +297,7 @@ def _coarse_plan(
     if h % 2 or w % 2:
         return None
     blocks = static.reshape(h // 2, 2, w // 2, 2)
-    coarse = blocks.all(axis=(1, 3))
+    coarse = np.asarray(blocks.all(axis=(1, 3)))
     if not (coarse | ~blocks.any(axis=(1, 3))).all():
         return None
     k = len(starts)

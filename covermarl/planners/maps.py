@@ -35,9 +35,9 @@ def warehouse_layout(
     return grid_to_layout(grid)
 
 
-def room_layout(rooms: int = 8, room: int = 3, extra_doors: float = 0.3, seed: int = 0) -> (
-    tuple[str, ...]
-):
+def room_layout(
+    rooms: int = 8, room: int = 3, extra_doors: float = 0.3, seed: int = 0
+) -> tuple[str, ...]:
     """A floor of `rooms` x `rooms` rooms of `room` x `room` cells behind 1-cell walls
     (like MovingAI `room-32-32-4`: (room + 1) * rooms cells a side), joined by 1-cell doors
     along a random spanning tree of the rooms plus a fraction `extra_doors` of the other

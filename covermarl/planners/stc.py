@@ -115,6 +115,7 @@ def _order_cost(order: np.ndarray, d: np.ndarray) -> int:
 
 
 _WINDOW = 64  # moves only reach this far along the order (full search on short orders)
+_OR_WINDOW = 16  # the same for segment moves (they pay off locally; 4 gathers per entry)
 _ROUNDS = 150  # at most so many improving moves per order
 
 
@@ -143,7 +144,7 @@ def _two_opt(order: np.ndarray, d: np.ndarray, window: int = _WINDOW) -> bool:
     return True
 
 
-def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3, window: int = _WINDOW) -> bool:
+def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3, window: int = _OR_WINDOW) -> bool:
     """Apply the best move of a segment of 1..max_len cells (either way round) to another
     place at most `window` positions away in the open path `order` (first cell fixed) if it
     shortens it. O(n * window) per move."""
@@ -168,12 +169,12 @@ def _or_opt(order: np.ndarray, d: np.ndarray, max_len: int = 3, window: int = _W
         j1 = np.minimum(j + 1, n - 1)
         last_pos = j == n - 1
 
-        def insertion(first: np.ndarray, last: np.ndarray, j: np.ndarray = j) -> np.ndarray:
-            # (S,2L): cost of putting the segment (first..last) between a_j and a_j+1
-            follow = np.where(last_pos, 0, d[a[last][:, None], a[j1]] - edge[j])
-            return d[a[first][:, None], a[j]] + follow
-
-        for rev, add in ((False, insertion(i, end)), (True, insertion(end, i))):
+        # (S,2L): cost of putting the segment (first..last) between a_j and a_j+1
+        tail_f = np.where(last_pos, 0, d[a[end][:, None], a[j1]] - edge[j])
+        tail_r = np.where(last_pos, 0, d[a[i][:, None], a[j1]] - edge[j])
+        forward = d[a[i][:, None], a[j]] + tail_f
+        backward = d[a[end][:, None], a[j]] + tail_r
+        for rev, add in ((False, forward), (True, backward)):
             delta = np.where(ok, add - saved[:, None], 0)
             s_, o = divmod(int(np.argmin(delta)), delta.shape[1])
             if delta[s_, o] < best[0]:

@@ -58,6 +58,7 @@ def test_makespan_coverage_and_lower_bound_on_a_full_episode():
     assert ep["coverage_pct_half"] == 70.0
     assert ep["reached_100"] and ep["steps_to_100"] == 7
     assert ep["lower_bound_steps"] == 4
+    assert ep["makespan_ratio"] == 7 / 4  # steps to 100% over the bound
     assert ep["energy"] == pytest.approx(7 * 2 * 0.11)  # (7 steps x 2 agents) x 0.11
 
 

@@ -81,10 +81,10 @@ def test_greedy_covers_a_deep_pocket_held_by_a_dynamic_obstacle() -> None:
 
 
 def test_darp_agent_with_a_finished_path_helps_elsewhere() -> None:
-    # two agents on an open 4x6 map; agent 1's path is cut to its start cell, so the rest of
-    # its region is only covered if agent 0, once its own path is done, comes to help
+    # two agents on an open 5x6 map (odd: DARP divides the fine grid); agent 1's path is cut
+    # to its start cell, so agent 0, once its own path is done, comes to help
     cfg = EnvConfig(
-        layout=("......",) * 4, n_agents=2, agent_starts=((0, 0), (3, 5)), max_steps=100
+        layout=("......",) * 5, n_agents=2, agent_starts=((0, 0), (4, 5)), max_steps=100
     )
     core = CoverageCore(cfg, 1, autoreset=False)
     obs = core.reset(0)

@@ -1,0 +1,149 @@
+"""`covermarl bench planners`: seconds per episode of each planner on large maps.
+
+Maps (no downloads, built in code):
+
+- `warehouse`: the 63 x 161 shelf-row map of `covermarl.planners.maps.warehouse_layout`
+  (like MovingAI `warehouse-10-20-10-2-1`), 20 agents, no dynamic obstacles;
+- `big`: 256 x 256 with 2,500 random static obstacles (the env's generator), 100 agents;
+- `rooms`: the 32 x 32 floor of 8 x 8 rooms with 1-cell doors (`room_layout`), 8 agents;
+- `blocks`: 20 x 20 with ten 2x2 obstacle blocks (`block_layout`, one map per episode), 5
+  agents.
+
+Each planner plays `--episodes` episodes on a 1-env core (odd env seeds, as evaluation
+uses; `covermarl evaluate` gives the full report) and the command prints, per map and
+planner, the wall-clock seconds per episode (planning and env steps together), coverage,
+steps to 100% and the makespan / lower-bound ratio. A benchmark, not a test: figures
+depend on the machine, which the output names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+from typing import Any
+
+import numpy as np
+
+from covermarl.env.config import EnvConfig
+from covermarl.env.core import CoverageCore
+from covermarl.evaluation.seeds import eval_seeds
+from covermarl.planners import PLANNERS, make_planner, makespan_lower_bound
+from covermarl.planners.maps import block_layout, room_layout, warehouse_layout
+
+MAPS = ("warehouse", "big", "rooms", "blocks")
+"""Map names `--maps` accepts."""
+
+
+def map_config(name: str, episode: int = 0) -> EnvConfig:
+    """The env config of bench map `name` (`blocks` builds map `episode`); the horizon is
+    4x the free cells per agent, far above any planner's makespan."""
+    if name == "warehouse":
+        layout: tuple[str, ...] | None = warehouse_layout()
+        k = 20
+    elif name == "rooms":
+        layout, k = room_layout(), 8
+    elif name == "blocks":
+        layout, k = block_layout(episode), 5
+    elif name == "big":
+        cfg = EnvConfig(height=256, width=256, n_static_obstacles=2500, n_agents=100)
+        return cfg.replace(max_steps=4 * cfg.free_cell_count() // 100, window=5)
+    else:
+        raise ValueError(f"unknown bench map {name!r}; maps: {', '.join(MAPS)}")
+    cfg = EnvConfig(layout=layout, n_agents=k, n_static_obstacles=0, window=5)
+    return cfg.replace(max_steps=4 * cfg.free_cell_count() // k)
+
+
+def play(planner: str, cfg: EnvConfig, env_seed: int, seed: int) -> dict[str, Any]:
+    """One episode of `planner` on a 1-env core reset with `env_seed`: seconds (planning and
+    env steps), final coverage %, steps to 100% (None if never) and the lower bound."""
+    core = CoverageCore(cfg, 1, autoreset=False)
+    policy = make_planner(planner, cfg, seed=seed)
+    t0 = time.perf_counter()
+    obs = core.reset([env_seed])
+    w = core.world
+    full = 0 if w.covered[0] == w.free_cells[0] else None
+    for t in range(cfg.max_steps):
+        if w.done.all():
+            break
+        obs = core.step(policy.act(obs, w)).obs
+        if full is None and w.covered[0] == w.free_cells[0]:
+            full = t + 1
+    free = int(w.free_cells[0])
+    return {
+        "seconds": time.perf_counter() - t0,
+        "coverage_pct": 100.0 * int(w.covered[0]) / free,
+        "steps_to_100": full,
+        "lower_bound_steps": makespan_lower_bound(free, cfg.n_agents),
+    }
+
+
+def bench_map(name: str, planners: list[str], episodes: int, seed: int) -> list[dict[str, Any]]:
+    """One row per planner: seconds per episode and coverage figures on map `name`
+    (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed)."""
+    rows = []
+    env_seeds = eval_seeds(seed, episodes)
+    for planner in planners:
+        eps = [play(planner, map_config(name, i), env_seeds[i], seed) for i in range(episodes)]
+        done = [e for e in eps if e["steps_to_100"] is not None]
+        ratios = [e["steps_to_100"] / max(e["lower_bound_steps"], 1) for e in done]
+        rows.append(
+            {
+                "map": name,
+                "planner": planner,
+                "episodes": episodes,
+                "seconds_per_episode": float(np.mean([e["seconds"] for e in eps])),
+                "seconds_max": float(np.max([e["seconds"] for e in eps])),
+                "coverage_pct": float(np.mean([e["coverage_pct"] for e in eps])),
+                "steps_to_100": float(np.mean([e["steps_to_100"] for e in done])) if done else None,
+                "lower_bound_steps": float(np.mean([e["lower_bound_steps"] for e in eps])),
+                "makespan_ratio": float(np.mean(ratios)) if ratios else None,
+                "censored": len(eps) - len(done),
+            }
+        )
+    return rows
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `covermarl bench planners`."""
+    maps, names = ", ".join(MAPS), ", ".join(PLANNERS)
+    parser.add_argument("--maps", default="warehouse,big", help=f"comma-separated, of {maps}")
+    parser.add_argument("--planners", default="greedy,frontier,darp", help=f"of {names}")
+    parser.add_argument("--episodes", type=int, default=1, help="episodes per map and planner")
+    parser.add_argument("--seed", type=int, default=0, help="evaluation base seed")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`covermarl bench planners`."""
+    maps = [m for m in args.maps.split(",") if m]
+    planners = [p for p in args.planners.split(",") if p]
+    for m in maps:
+        if m not in MAPS:
+            raise SystemExit(f"covermarl bench planners: unknown map {m!r}; maps: {MAPS}")
+    for p in planners:
+        if p not in PLANNERS:
+            raise SystemExit(f"covermarl bench planners: unknown planner {p!r}: {PLANNERS}")
+    if args.episodes < 1:
+        raise SystemExit("covermarl bench planners: --episodes must be >= 1")
+    rows = []
+    for m in maps:
+        rows += bench_map(m, planners, args.episodes, args.seed)
+    machine = f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs".strip()
+    if args.json:
+        print(json.dumps({"machine": machine, "rows": rows}, indent=1))
+        return 0
+    print(f"machine: {machine}")
+    head = ("map", "planner", "s/episode", "coverage %", "steps to 100%", "bound", "ratio")
+    print("  ".join(f"{h:>13}" for h in head))
+    for r in rows:
+        s100 = "-" if r["steps_to_100"] is None else f"{r['steps_to_100']:.1f}"
+        ratio = "-" if r["makespan_ratio"] is None else f"{r['makespan_ratio']:.3f}"
+        cells = (
+            r["map"], r["planner"], f"{r['seconds_per_episode']:.2f}",
+            f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio,
+        )  # fmt: skip
+        print("  ".join(f"{c:>13}" for c in cells))
+    return 0
