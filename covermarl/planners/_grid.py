@@ -179,10 +179,13 @@ class Distances:
         passable = self.passable
         if limit >= passable.size:
             limit = math.inf
+        h, w = passable.shape
         if not passable.ravel()[cell]:
             out = distances_from(passable, [cell])[0]  # opens the source itself
             if limit < math.inf:
                 out[out > limit] = UNREACHABLE
+        elif (2 * limit + 1) ** 2 * 8 <= passable.size:
+            out = _ball(passable, cell, int(limit))  # a small ball: no whole-map search
         else:
             d = csgraph.dijkstra(
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
@@ -197,17 +200,18 @@ class Distances:
 
     def toward(self, target: int, near: int) -> np.ndarray:
         """Row of `target`, exact at least for cells within 2 steps of `near` (the bound
-        grows 4x until it covers d(target, near) + 2); for moving an agent at `near`."""
+        starts at the Manhattan distance + 4 and doubles until it covers d(target, near) + 2);
+        for moving an agent at `near`."""
         if self._dense is not None:
             return self._dense[int(target)]
         w = self.passable.shape[1]
         (r0, c0), (r1, c1) = divmod(int(target), w), divmod(int(near), w)
-        limit = float(2 * (abs(r0 - r1) + abs(c0 - c1)) + 8)
+        limit = float(abs(r0 - r1) + abs(c0 - c1) + 4)
         while True:
             out = self.row(target, limit)
             if limit >= self.size or out[near] + 2 <= limit:
                 return out
-            limit *= 4
+            limit *= 2
 
     def distance(self, a: int, b: int) -> int:
         """Exact BFS distance between cells a and b (`UNREACHABLE` if none)."""
@@ -223,13 +227,48 @@ class Distances:
         return self._labels
 
 
+def _ball(passable: np.ndarray, cell: int, limit: int) -> np.ndarray:
+    """(N,) int32 BFS distances from the passable `cell` up to `limit` steps over
+    `passable` (H,W) (`UNREACHABLE` beyond), by wavefronts on the (2 limit + 1)^2 window
+    around the cell: a path of <= limit steps never leaves it."""
+    h, w = passable.shape
+    r, c = divmod(cell, w)
+    r0, r1, c0, c1 = (
+        max(r - limit, 0),
+        min(r + limit + 1, h),
+        max(c - limit, 0),
+        min(c + limit + 1, w),
+    )
+    sub = passable[r0:r1, c0:c1]
+    d = np.full(sub.shape, UNREACHABLE, dtype=np.int32)
+    front = np.zeros(sub.shape, dtype=bool)
+    front[r - r0, c - c0] = True
+    d[r - r0, c - c0] = 0
+    seen = front.copy()
+    for step in range(1, limit + 1):
+        nxt = np.zeros_like(front)
+        nxt[1:] |= front[:-1]
+        nxt[:-1] |= front[1:]
+        nxt[:, 1:] |= front[:, :-1]
+        nxt[:, :-1] |= front[:, 1:]
+        nxt &= sub & ~seen
+        if not nxt.any():
+            break
+        d[nxt] = step
+        seen |= nxt
+        front = nxt
+    out = np.full(h * w, UNREACHABLE, dtype=np.int32)
+    out.reshape(h, w)[r0:r1, c0:c1] = d
+    return out
+
+
 def match_targets(
     dist: Distances,
     sources: np.ndarray,
     cand: np.ndarray,
     fixed: dict[int, np.ndarray] | None = None,
     spread: tuple[int, float] | None = None,
-    radius: int = 16,
+    radius: int = 6,
 ) -> np.ndarray:
     """Greedy matching of agents at `sources` (k,) flat cells to targets `cand` (T,) flat
     cells in increasing order: repeatedly the (agent, target) pair of least BFS distance

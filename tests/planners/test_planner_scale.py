@@ -20,7 +20,7 @@ from covermarl.planners.maps import block_layout, room_layout, warehouse_layout
 
 def test_bounded_rows_are_exact_within_their_limit() -> None:
     rng = np.random.default_rng(1)
-    passable = rng.random((15, 23)) > 0.25
+    passable = rng.random((40, 41)) > 0.25
     dist = Distances(max_rows=4, dense_cells=0)
     dist.set_map(passable)
     for cell in np.flatnonzero(passable.ravel())[:12]:
