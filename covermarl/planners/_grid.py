@@ -179,7 +179,6 @@ class Distances:
         passable = self.passable
         if limit >= passable.size:
             limit = math.inf
-        h, w = passable.shape
         if not passable.ravel()[cell]:
             out = distances_from(passable, [cell])[0]  # opens the source itself
             if limit < math.inf:

@@ -372,6 +372,70 @@ def darp_plan(
     return regions, paths
 
 
+def _walk_back(row: np.ndarray, goal: int, width: int) -> list[int]:
+    """Flat cells of a shortest path to `goal` from the source of `row` (N,) (BFS
+    distances from it), source first, by stepping down the distances from the goal."""
+    out = [goal]
+    n = row.size
+    cur = goal
+    while row[cur] > 0:
+        r, c = divmod(cur, width)
+        for nb in (cur - width if r > 0 else -1, cur + width if cur + width < n else -1,
+                   cur - 1 if c > 0 else -1, cur + 1 if c < width - 1 else -1):  # fmt: skip
+            if nb >= 0 and row[nb] == row[cur] - 1:
+                cur = nb
+                break
+        out.append(cur)
+    return out[::-1]
+
+
+def hand_over_tails(
+    static: np.ndarray, paths: list[list[Cell]], max_rounds: int | None = None
+) -> list[list[Cell]]:
+    """Shorten the longest of the coverage `paths` (one per agent, on the free cells of
+    `static` (H,W)) by handing its tail to another agent: agent i's path P (n cells) keeps
+    P[:s] and agent j appends a shortest way from its path's end to P[s], then P[s+1:].
+    Each round takes the longest path (ties: lowest agent) and the (j, s) that minimise
+    max(s - 1, len_j + d(end_j, P[s]) + n - 1 - s); it is applied only if that is shorter
+    than the longest path, so the longest path never grows. Regions whose start cells
+    boxed them in, or an unbalanced division, are evened out this way. At most
+    `max_rounds` rounds (default 4k). Returns new lists; every cell stays covered."""
+    k = len(paths)
+    w = static.shape[1]
+    out = [list(p) for p in paths]
+    if k < 2:
+        return out
+    dist = Distances(max_rows=2 * k + 4)
+    dist.set_map(~np.asarray(static, dtype=bool))
+    for _ in range(4 * k if max_rounds is None else max_rounds):
+        steps = [len(p) - 1 for p in out]
+        i = int(np.argmax(steps))
+        path = out[i]
+        n = len(path)
+        if n < 3:
+            break
+        flat = np.array([r * w + c for r, c in path], dtype=np.int64)
+        s = np.arange(1, n)
+        best = (steps[i], -1, -1)
+        for j in range(k):
+            if j == i:
+                continue
+            end = out[j][-1]
+            row = dist.row(end[0] * w + end[1])
+            cost = np.maximum(s - 1, steps[j] + row[flat[1:]].astype(np.int64) + (n - 1 - s))
+            at = int(np.argmin(cost))
+            if cost[at] < best[0]:
+                best = (int(cost[at]), j, int(s[at]))
+        _, j, cut = best
+        if j < 0:
+            break
+        end = out[j][-1]
+        way = _walk_back(dist.row(end[0] * w + end[1]), int(flat[cut]), w)
+        out[j] = out[j] + [divmod(c, w) for c in way[1:]] + path[cut + 1 :]
+        out[i] = path[:cut]
+    return out
+
+
 class DarpPlanner(BatchPlanner):
     """DARP division + STC path per agent, computed when an episode starts (see the module
     docstring). `regions(e)` and `paths(e)` expose the plan of env e."""
@@ -418,6 +482,7 @@ class DarpPlanner(BatchPlanner):
     def _reset_env(self, e: int, obs: Observation, world: World) -> None:
         static, starts = world.static[e], world.agent_pos[e]
         regions, paths = darp_plan(static, starts, self.iterations, self.rebalance_rounds)
+        paths = hand_over_tails(static, paths)
         w = static.shape[1]
         self._regions[e] = regions
         self._paths[e] = paths

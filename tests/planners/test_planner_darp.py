@@ -9,6 +9,7 @@ from scipy import ndimage
 
 from covermarl.env import CoverageCore, EnvConfig, load_env_preset
 from covermarl.planners import DarpPlanner, darp_plan, darp_regions, stc_path
+from covermarl.planners.darp import hand_over_tails
 from covermarl.planners.stc import stc_cycle
 
 
@@ -152,7 +153,33 @@ def test_planner_exposes_regions_and_paths() -> None:
         regions, paths = planner.regions(e), planner.paths(e)
         assert np.array_equal(regions >= 0, ~core.world.static[e])
         assert len(paths) == 3
+        # the executed paths: DARP's STC paths after tail hand-over (hand_over_tails), so
+        # together they cover every free cell, each from its agent's start
+        covered = set()
         for i, path in enumerate(paths):
-            assert_valid_path(path, regions == i, tuple(int(x) for x in core.world.agent_pos[e, i]))
+            assert path[0] == tuple(int(x) for x in core.world.agent_pos[e, i])
+            for (r0, c0), (r1, c1) in itertools.pairwise(path):
+                assert abs(r0 - r1) + abs(c0 - c1) == 1
+            covered |= set(path)
+        assert covered == {(int(r), int(c)) for r, c in np.argwhere(regions >= 0)}
     with pytest.raises(IndexError, match="env 2"):
         planner.regions(2)
+
+
+def test_tail_hand_over_never_lengthens_and_keeps_coverage() -> None:
+    for static, starts in random_maps(12, seed=9):
+        _, paths = darp_plan(static, starts)
+        out = hand_over_tails(static, paths)
+        assert max(len(p) for p in out) <= max(len(p) for p in paths)
+        assert {c for p in out for c in p} == {c for p in paths for c in p}
+        for i, path in enumerate(out):
+            assert path[0] == paths[i][0]
+            for (r0, c0), (r1, c1) in itertools.pairwise(path):
+                assert abs(r0 - r1) + abs(c0 - c1) == 1
+    # agent 1 has a single cell at the end of agent 0's corridor: it takes the tail
+    static = np.ones((2, 10), dtype=bool)
+    static[0, :] = static[1, 9] = False
+    paths = [[(0, c) for c in range(10)], [(1, 9)]]
+    out = hand_over_tails(static, paths)
+    assert [len(p) - 1 for p in out] == [6, 5]  # the longest path: 9 -> 6 steps
+    assert out[1] == [(1, 9), (0, 9), (0, 8), (0, 7), (0, 8), (0, 9)]
