@@ -21,7 +21,7 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-from covermarl.planners._grid import bfs_path, distances_from
+from covermarl.planners._grid import UNREACHABLE, bfs_path, grid_graph
 
 Cell = tuple[int, int]
 
@@ -240,6 +240,15 @@ def _repair(cells: list[Cell], region: np.ndarray) -> list[Cell]:
     return out
 
 
+def _region_distances(region: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """(n,n) int32 BFS distances inside `region` (H,W) between its cells `flat` (n,), on a
+    graph of the region's cells only (a search costs the region, not its bounding box)."""
+    g = grid_graph(region)
+    sub_g = g[flat][:, flat]
+    d = csgraph.shortest_path(sub_g, method="D", directed=False, unweighted=True)
+    return np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+
+
 def stc_path(region: np.ndarray, start: Cell, improve: bool = True) -> list[Cell]:
     """Coverage path of `region` (H,W) bool (one 4-connected region) from `start` (a region
     cell): a list of (row, col), every region cell at least once, consecutive cells
@@ -266,7 +275,7 @@ def _box_path(region: np.ndarray, start: Cell, improve: bool) -> list[Cell]:
     kept = [c for c in stc_cycle(region) if c[0] < h and c[1] < w and region[c]]
     s = kept.index(start)
     flat = np.array([r * w + c for r, c in kept], dtype=np.int64)
-    d = distances_from(region, flat)[:, flat]  # (n,n) BFS distances inside the region
+    d = _region_distances(region, flat)  # (n,n) BFS distances inside the region
     # the STC cycle either way round and the nearest-cell order; only the shortest of them
     # is improved (improving all three cost 3x the time for rarely a shorter path)
     orders = [
