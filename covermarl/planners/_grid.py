@@ -2,6 +2,9 @@
 
 Cells are addressed by flat index `row * W + col` (N = H * W). Distances are shortest 4-neighbour
 path lengths over passable cells; `UNREACHABLE` marks cells with no path (and impassable ones).
+Planners read them through `Distances` (rows computed on demand, bounded BFS balls, a bounded
+cache; the all-pairs table only on small maps), so memory and time per step scale with the
+agents, not with N^2; `match_targets` matches agents to targets over those balls.
 """
 
 from __future__ import annotations

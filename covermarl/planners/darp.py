@@ -22,7 +22,13 @@ result partitions the free cells into k connected regions, each holding its agen
 with the documented fallback for partially blocked coarse cells and odd dimensions. Since the
 makespan is the longest path, not the largest region, `darp_plan` then runs a few path-aware
 rebalancing rounds (each region's path overhead counts as extra load; a round is kept only if
-the longest path gets shorter). Everything is deterministic.
+the longest path gets shorter). On maps whose 2x2 coarse cells are each wholly free or wholly
+blocked, the division is also run on the coarse grid (`_coarse_plan`: regions of whole coarse
+cells, evened out by passing cells along chains of adjacent regions, `_balance_chains`), where
+every STC path visits each cell once; the plan with the shorter longest path is kept. Finally
+`hand_over_tails` gives the tail of the longest path to an agent that can finish it sooner,
+while that shortens the longest path (starts that box a region in, an uneven division).
+Everything is deterministic.
 
 **Execution**: each agent's target is the first cell of its path not covered yet. While that
 cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
@@ -63,6 +69,7 @@ from covermarl.planners.stc import Cell, stc_path
 
 _NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
 _PATIENCE = 2  # steps an agent waits for a blocked path cell before deferring it
+_LARGE = 2000  # free cells above which darp_plan runs at most one path-aware round
 
 
 def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
@@ -339,7 +346,10 @@ def darp_plan(
     """DARP regions (H,W) int64 and one STC path per agent for `static` (H,W) bool and
     `starts` (k,2). After `darp_regions`, up to `rebalance_rounds` path-aware rounds: each
     region's path overhead (path steps - (size - 1)) is added to its load and `_refine` moves
-    boundary cells again; a round is kept only if it shortens the longest path."""
+    boundary cells again; a round is kept only if it shortens the longest path (one round at
+    most on maps of over `_LARGE` free cells: each re-plans most regions). On 2x2-aligned
+    maps the coarse-grid plan (`_coarse_plan`) is taken instead when its longest path is
+    shorter."""
     starts = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
     k, w = len(starts), static.shape[1]
     cells = [(int(r), int(c)) for r, c in starts]
@@ -359,6 +369,8 @@ def darp_plan(
     regions = darp_regions(static, starts, iterations=iterations)
     paths, steps = plan(regions)
     dist = distances_from(~np.asarray(static, dtype=bool), starts[:, 0] * w + starts[:, 1])
+    if (~np.asarray(static, dtype=bool)).sum() > _LARGE:
+        rebalance_rounds = min(rebalance_rounds, 1)  # each round re-plans most regions
     for _ in range(rebalance_rounds):
         sizes = np.bincount(regions[regions >= 0], minlength=k)
         moved = _refine(regions.copy(), dist, starts, 400, offset=steps - (sizes - 1))

@@ -12,7 +12,11 @@ region* (the region is connected, so such a path exists). Tree edges are weighte
 number of missing sub-cells at the crossing, so the tree prefers clean crossings and the
 repairs stay short. Every region cell belongs to some tree coarse cell, so the path visits
 every cell of the region, and consecutive path cells are 4-neighbours by construction. The
-cycle is opened at the agent's start cell, in whichever direction gives the shorter path.
+cycle is opened at the agent's start cell either way round; a third candidate visits the
+nearest unvisited cell each time (ties: the one with fewest unvisited neighbours, Warnsdorff's
+rule). The shortest of the three is improved by 2-opt and Or-opt moves within a window along
+the order (`_WINDOW`, `_OR_WINDOW`, at most `_ROUNDS` moves), so a region of n cells costs
+O(n * window) per move, not O(n^2). The work is done on the region's bounding box.
 """
 
 from __future__ import annotations
