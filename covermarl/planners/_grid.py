@@ -293,6 +293,14 @@ def match_targets(
     fixed = fixed or {}
     if dist.dense and k * t_count <= 1 << 16:
         return _match_dense(dist, sources, cand, fixed, spread)
+    if t_count <= 2 * k + 16:
+        # few targets left (late in an episode, far from the agents): their own rows, cached
+        # across steps since targets stay put, give the whole (k,T) matrix
+        c = np.stack([dist.row(int(x)) for x in cand])[:, sources].T.astype(np.float64)
+        for i, row in fixed.items():
+            c[i] = row[cand]
+        c[c >= UNREACHABLE] = np.inf
+        return _match_matrix(c, dist, cand, spread)
     claimed = np.zeros(t_count, dtype=bool)
     pen = np.zeros(t_count, dtype=np.float64)
     costs: list[np.ndarray] = [np.zeros(0)] * k  # per agent: sorted finite costs ...
@@ -423,11 +431,18 @@ def _match_dense(
     rows = np.stack([fixed[i] if i in fixed else dist.row(int(s)) for i, s in enumerate(sources)])
     c = rows[:, cand].astype(np.float64)
     c[c >= UNREACHABLE] = np.inf
+    return _match_matrix(c, dist, cand, spread)
+
+
+def _match_matrix(
+    c: np.ndarray, dist: Distances, cand: np.ndarray, spread: tuple[int, float] | None
+) -> np.ndarray:
+    """Greedy matching on the cost matrix c (k,T) (`inf` = unreachable; modified)."""
     if spread is None:
         return assign_targets(c)
     r, w = spread
-    out = np.full(len(sources), -1, dtype=np.int64)
-    for _ in range(len(sources)):
+    out = np.full(c.shape[0], -1, dtype=np.int64)
+    for _ in range(c.shape[0]):
         i, t = divmod(int(np.argmin(c)), c.shape[1])  # ties: lowest agent, then target
         if not np.isfinite(c[i, t]):
             break
