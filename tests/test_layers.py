@@ -17,7 +17,7 @@ import covermarl
 ROOT = Path(covermarl.__file__).parent
 
 LAYERS: list[set[str]] = [
-    {"config_io", "io"},
+    {"config_io", "io", "errors", "checks"},
     {"env"},
     {"policy"},
     {"planners", "models", "buffers", "exploration", "viz"},
@@ -28,7 +28,7 @@ LAYERS: list[set[str]] = [
     {"paper"},
     {"cli", "__init__", "__main__"},
 ]
-VIZ_MAY_IMPORT = {"env", "policy", "config_io", "io", "viz"}
+VIZ_MAY_IMPORT = {"env", "policy", "config_io", "io", "errors", "checks", "viz"}
 
 
 def _unit(module: str) -> str:

@@ -24,6 +24,7 @@ import numpy as np
 
 from covermarl.buffers import Storage
 from covermarl.env.types import Observation, World
+from covermarl.errors import CovermarlError
 from covermarl.policy import Policy
 
 __all__ = [
@@ -42,7 +43,7 @@ Priorities = tuple[np.ndarray, np.ndarray, np.ndarray]
 """(t_idx, e_idx, priority) of the sampled items, for `Sampler.update_priorities`."""
 
 
-class NonFiniteLossError(FloatingPointError):
+class NonFiniteLossError(CovermarlError, FloatingPointError):
     """A training loss became NaN or infinite; the message names the loss and the update."""
 
 

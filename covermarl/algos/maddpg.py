@@ -68,7 +68,7 @@ from covermarl.buffers import (
 from covermarl.buffers.config import ReplayConfig
 from covermarl.buffers.schema import ObsDims as Dims
 from covermarl.buffers.schema import obs_dims
-from covermarl.config_io import check as _check
+from covermarl.config_io import validate
 from covermarl.env.types import Observation
 from covermarl.exploration.curiosity import CuriosityConfig, CuriosityLoss, CuriosityModule
 from covermarl.models import build_actor, build_critic
@@ -119,15 +119,19 @@ class MADDPGConfig:
     shared critic with an agent-id one-hot input (much faster on CPU)."""
 
     def __post_init__(self) -> None:
-        _check(0.0 <= self.gamma <= 1.0, f"algo.gamma must be in [0, 1], got {self.gamma}")
-        _check(0.0 < self.tau <= 1.0, f"algo.tau must be in (0, 1], got {self.tau}")
-        _check(self.actor_lr > 0 and self.critic_lr > 0, "algo learning rates must be > 0")
-        _check(
-            self.grad_clip is None or self.grad_clip > 0,
-            f"algo.grad_clip must be > 0 or null, got {self.grad_clip}",
+        validate(
+            self,
+            "algo",
+            {
+                "gamma": "[0, 1]",
+                "tau": "(0, 1]",
+                "actor_lr": "> 0",
+                "critic_lr": "> 0",
+                "grad_clip": "> 0",
+                "gumbel_tau": "> 0",
+                "logit_reg": ">= 0",
+            },
         )
-        _check(self.gumbel_tau > 0, f"algo.gumbel_tau must be > 0, got {self.gumbel_tau}")
-        _check(self.logit_reg >= 0, f"algo.logit_reg must be >= 0, got {self.logit_reg}")
 
 
 @dataclass

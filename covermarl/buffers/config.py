@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from covermarl.config_io import check as _check
+from covermarl.config_io import validate
 
 __all__ = ["ReplayConfig"]
 
@@ -37,18 +37,18 @@ class ReplayConfig:
     """Sequence priority: eta * max_t |delta_t| + (1 - eta) * mean_t |delta_t| (R2D2)."""
 
     def __post_init__(self) -> None:
-        _check(self.capacity >= 1, f"replay.capacity must be >= 1, got {self.capacity}")
-        _check(self.batch_size >= 1, f"replay.batch_size must be >= 1, got {self.batch_size}")
-        _check(0.0 <= self.alpha <= 1.0, f"replay.alpha must be in [0, 1], got {self.alpha}")
-        _check(
-            0.0 <= self.beta_start <= 1.0,
-            f"replay.beta_start must be in [0, 1], got {self.beta_start}",
+        validate(
+            self,
+            "replay",
+            {
+                "capacity": ">= 1",
+                "batch_size": ">= 1",
+                "alpha": "[0, 1]",
+                "beta_start": "[0, 1]",
+                "eps": "> 0",
+                "beta_steps": ">= 0",
+                "seq_len": ">= 1",
+                "burn_in": ">= 0",
+                "eta": "[0, 1]",
+            },
         )
-        _check(self.eps > 0, f"replay.eps must be > 0, got {self.eps}")
-        _check(
-            self.beta_steps is None or self.beta_steps >= 0,
-            f"replay.beta_steps must be >= 0 or null, got {self.beta_steps}",
-        )
-        _check(self.seq_len >= 1, f"replay.seq_len must be >= 1, got {self.seq_len}")
-        _check(self.burn_in >= 0, f"replay.burn_in must be >= 0, got {self.burn_in}")
-        _check(0.0 <= self.eta <= 1.0, f"replay.eta must be in [0, 1], got {self.eta}")

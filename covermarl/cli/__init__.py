@@ -2,14 +2,23 @@
 
 Each command lives in its own module exposing `add_arguments(parser)` and `run(args) -> int`;
 only the chosen command's module is imported, so `covermarl bench env` does not load torch.
+
+Errors: a command checks its arguments and output paths before any work. Any
+`CovermarlError` (bad config, unusable path, corrupt checkpoint, ...) is printed as one line
+`covermarl X: error: ...` on stderr with exit status 2 (usage: `UsageError`, `ConfigError`)
+or 1 (a runtime failure); Ctrl-C exits with 130. `--debug` (anywhere on the command line) or
+`COVERMARL_DEBUG=1` shows the traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from typing import Any
+
+from covermarl.errors import CovermarlError
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": (
@@ -27,6 +36,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "replay": ("covermarl.cli.bench_replay", "sum-tree sample/update microseconds"),
     "train": ("covermarl.cli.bench_train", "env steps/s and updates/s of training"),
     "planners": ("covermarl.cli.bench_planners", "seconds per episode of each planner, large maps"),
+    "fuzz": ("covermarl.env.fuzz", "random configs x random steps, env invariants checked"),
 }
 
 
@@ -39,7 +49,8 @@ def _top_parser() -> argparse.ArgumentParser:
         + "\n".join(f"  {name:<10} {desc}" for name, (_, desc) in COMMANDS.items())
         + "\n  bench      "
         + " | ".join(BENCHES)
-        + ": benchmarks (figures, not tests)",
+        + ": benchmarks (figures, not tests)"
+        + "\n\n--debug (or COVERMARL_DEBUG=1): show tracebacks instead of one-line errors",
     )
     parser.add_argument("command", choices=[*COMMANDS, "bench"])
     return parser
@@ -55,6 +66,8 @@ def _load(module: str, prog: str, desc: str) -> tuple[argparse.ArgumentParser, A
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the `covermarl` script."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv or os.environ.get("COVERMARL_DEBUG", "") not in ("", "0")
+    argv = [a for a in argv if a != "--debug"]
     if not argv or argv[0] in ("-h", "--help"):
         _top_parser().print_help()
         return 0 if argv else 2
@@ -73,4 +86,23 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     parser, mod = _load(module, prog, desc)
     args = parser.parse_args(rest)
-    return int(mod.run(args) or 0)
+    try:
+        return int(mod.run(args) or 0)
+    except CovermarlError as err:
+        if debug:
+            raise
+        kind = "" if err.exit_status == 130 else "error: "  # an interrupt is no error
+        print(f"{prog}: {kind}{one_line(err)}", file=sys.stderr)
+        return err.exit_status
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+def one_line(err: BaseException) -> str:
+    """The error's message on one line (multi-line messages joined with ' | ')."""
+    text = str(err).strip() or type(err).__name__
+    return " | ".join(line.strip() for line in text.splitlines() if line.strip())
+

@@ -6,6 +6,7 @@ import argparse
 import json
 import platform
 
+from covermarl.checks import positive_int
 from covermarl.buffers.bench import _cpu_count, bench_replay
 
 __all__ = ["add_arguments", "run"]
@@ -13,9 +14,9 @@ __all__ = ["add_arguments", "run"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `covermarl bench replay`."""
-    parser.add_argument("--capacity", type=int, default=100_000, help="items stored")
-    parser.add_argument("--batch-size", type=int, default=128)
-    parser.add_argument("--repeats", type=int, default=200, help="timed calls (median)")
+    parser.add_argument("--capacity", type=positive_int, default=100_000, help="items stored")
+    parser.add_argument("--batch-size", type=positive_int, default=128)
+    parser.add_argument("--repeats", type=positive_int, default=200, help="timed calls (median)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 

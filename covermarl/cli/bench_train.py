@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
+from covermarl.checks import input_file, positive_int
 from covermarl.training.bench import bench_train
 from covermarl.training.config import load_experiment_config
 
@@ -15,8 +16,8 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`covermarl bench train` options."""
     parser.add_argument("--config", required=True, help="experiment YAML")
-    parser.add_argument("--updates", type=int, default=200, help="updates to time")
-    parser.add_argument("--steps", type=int, default=200, help="batched env steps to time")
+    parser.add_argument("--updates", type=positive_int, default=200, help="updates to time")
+    parser.add_argument("--steps", type=positive_int, default=200, help="batched env steps to time")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument(
         "--variants", default="per_agent,shared", help="comma-separated: per_agent, shared"
@@ -31,6 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of `covermarl bench train`."""
+    input_file(args.config, "--config")
     overrides = list(args.overrides)
     if args.device:
         overrides.append(f"train.device={args.device}")

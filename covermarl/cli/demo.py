@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from covermarl.checks import input_file, output_dir, positive_int
 from covermarl.config_io import configs_dir
 from covermarl.io import write_json_atomic
 
@@ -107,14 +108,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`covermarl demo` options."""
     parser.add_argument("--config", help="experiment YAML (default configs/default.yaml)")
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
-    parser.add_argument("--episodes", type=int, help="training episodes (default: the config's)")
-    parser.add_argument("--eval-episodes", type=int, help="held-out episodes per policy")
+    parser.add_argument(
+        "--episodes", type=positive_int, help="training episodes (default: the config's)"
+    )
+    parser.add_argument("--eval-episodes", type=positive_int, help="held-out episodes per policy")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
     """Entry point of `covermarl demo`."""
+    output_dir(args.out, "--out")
+    if args.config:
+        input_file(args.config, "--config")
     res = demo(args.config, args.out, args.episodes, args.eval_episodes,
                tuple(args.overrides), progress=not args.no_progress)  # fmt: skip
     print(f"\ncovermarl demo: {res['episodes']} training episodes in {res['train_wall_s']:.0f} s")

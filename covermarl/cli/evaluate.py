@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 
+from covermarl.checks import check_device, device_name, output_dir, output_file, positive_int
 from covermarl.config_io import ConfigError, apply_overrides, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.evaluation.evaluate import (
@@ -36,15 +37,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
     src.add_argument("--preset", metavar="NAME", help="a preset of configs/, e.g. paper-10x10")
     parser.add_argument(
-        "--episodes", type=int, default=100, help="held-out episodes (default: %(default)s)"
+        "--episodes", type=positive_int, default=100, help="held-out episodes (default: %(default)s)"
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="base seed of the eval stream (default: %(default)s)"
     )
     parser.add_argument("--json", metavar="OUT", help="write the report(s) as JSON")
     parser.add_argument("--plots", metavar="DIR", help="write heatmaps, curves and bars")
-    parser.add_argument("--num-envs", type=int, default=None, help="envs per batch")
-    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+    parser.add_argument("--num-envs", type=positive_int, default=None, help="envs per batch")
+    parser.add_argument(
+        "--device", type=device_name, default="cpu", help="torch device for checkpoints"
+    )
     parser.add_argument(
         "--sample",
         action="store_true",
@@ -74,6 +77,13 @@ def run(args: argparse.Namespace) -> int:
     """`covermarl evaluate`: evaluate each `--policy` on the same held-out episodes."""
     from covermarl.cli.policies import PolicySpecError, resolve_policy
 
+    # output paths first: a bad one must not cost the whole evaluation
+    if args.json:
+        output_file(args.json, "--json")
+    if args.plots:
+        output_dir(args.plots, "--plots")
+    if args.device != "cpu":
+        check_device(args.device)
     try:
         env_config = load_env_config(args.config, args.preset)
         if args.set:

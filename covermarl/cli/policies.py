@@ -11,11 +11,14 @@ import importlib
 from pathlib import Path
 
 from covermarl.env.config import EnvConfig
+from covermarl.errors import CovermarlError
 from covermarl.policy import Policy
 
 
-class PolicySpecError(ValueError):
+class PolicySpecError(CovermarlError, ValueError):
     """A policy spec is neither a known planner nor an existing checkpoint path."""
+
+    exit_status = 2
 
 
 class IncompatiblePolicyError(PolicySpecError):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from covermarl.checks import check_device, device_name, output_file, positive_float
 from covermarl.cli import policies
 from covermarl.config_io import ConfigError
 from covermarl.evaluation.evaluate import load_env_config
@@ -25,9 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seed", type=int, default=0, help="episode 0 of `covermarl evaluate --seed S`"
     )
-    parser.add_argument("--out", required=True, metavar="FILE.gif", help="output GIF")
-    parser.add_argument("--fps", type=float, default=4.0, help="frames per second")
-    parser.add_argument("--device", default="cpu", help="torch device for checkpoints")
+    parser.add_argument("--out", required=True, metavar="FILE.gif", help="output GIF (.gif)")
+    parser.add_argument("--fps", type=positive_float, default=4.0, help="frames per second")
+    parser.add_argument(
+        "--device", type=device_name, default="cpu", help="torch device for checkpoints"
+    )
     parser.add_argument(
         "--sample",
         action="store_true",
@@ -37,6 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """`covermarl render`: animate the first held-out episode of seed S."""
+    # GIF is the one animation format written: another suffix would get GIF bytes
+    output_file(args.out, "--out", suffixes=(".gif",))
+    if args.device != "cpu":
+        check_device(args.device)
     try:
         env_config = load_env_config(args.config, args.preset)
         policy = policies.resolve_policy(

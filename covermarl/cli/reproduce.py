@@ -6,6 +6,7 @@ import argparse
 import shlex
 import sys
 
+from covermarl.checks import output_dir, positive_int
 from covermarl.config_io import ConfigError
 from covermarl.paper.table1 import QUICK_EVAL_EPISODES, SETTINGS, ReproduceError, reproduce_table1
 from covermarl.runs.sweep import ENGINES, SweepError
@@ -17,10 +18,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `covermarl reproduce`."""
     parser.add_argument("target", choices=["table1"], help="what to reproduce")
     parser.add_argument(
-        "--seeds", type=int, default=None, help="training seeds per config (3; --quick: 1)"
+        "--seeds", type=positive_int, default=None, help="training seeds per config (3; --quick: 1)"
     )
-    parser.add_argument("--episodes", type=int, default=None, help="train.episodes override")
-    parser.add_argument("--eval-episodes", type=int, default=None, help="held-out episodes")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=None, help="train.episodes override"
+    )
+    parser.add_argument(
+        "--eval-episodes", type=positive_int, default=None, help="held-out episodes"
+    )
     parser.add_argument(
         "--eval-seed",
         type=int,
@@ -29,7 +34,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--engine", choices=ENGINES, default="local")
     parser.add_argument("--address", default=None, help="Ray address (else RAY_ADDRESS)")
-    parser.add_argument("--workers", type=int, default=None, help="local pool size")
+    parser.add_argument("--workers", type=positive_int, default=None, help="local pool size")
     parser.add_argument("--out", default="runs/table1", help="output folder")
     parser.add_argument("--quick", action="store_true", help="smoke budget: minutes on 2 cores")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -67,6 +72,7 @@ def command_line(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """`covermarl reproduce table1`; prints the table. 1 if a trial failed, 2 on bad input."""
+    output_dir(args.out, "--out")
     quick = bool(args.quick)
     eval_episodes = args.eval_episodes or (QUICK_EVAL_EPISODES if quick else 50)
     try:
@@ -87,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             settings=args.settings,
         )
     except (ReproduceError, SweepError, ConfigError) as err:
-        print(f"covermarl reproduce: {err}", file=sys.stderr)
+        print(f"covermarl reproduce: error: {err}", file=sys.stderr)
         return 2
     print(result.path.read_text(), end="")
     print(f"written: {result.path}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from covermarl.checks import input_file, output_dir, positive_int
 from covermarl.runs.aggregate import to_markdown as aggregate_markdown
 from covermarl.runs.sweep import ENGINES, SweepError, parse_seeds, run_sweep
 
@@ -19,17 +20,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--engine", choices=ENGINES, default="local")
     parser.add_argument("--address", default=None, help="Ray address (else RAY_ADDRESS)")
-    parser.add_argument("--workers", type=int, default=None, help="local pool size")
-    parser.add_argument("--threads-per-trial", type=int, default=1, help="torch threads / CPUs")
+    parser.add_argument("--workers", type=positive_int, default=None, help="local pool size")
+    parser.add_argument(
+        "--threads-per-trial", type=positive_int, default=1, help="torch threads / CPUs"
+    )
     parser.add_argument("--gpus-per-trial", type=float, default=0.0, help="Ray GPU request")
     parser.add_argument("--out", default="runs/sweep", help="sweep folder")
-    parser.add_argument("--episodes", type=int, default=None, help="train.episodes override")
+    parser.add_argument(
+        "--episodes", type=positive_int, default=None, help="train.episodes override"
+    )
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; print the aggregate table. Exit code 1 if a trial failed, 2 on bad input."""
+    output_dir(args.out, "--out")
+    for cfg in args.configs:
+        input_file(cfg, "--configs")
     overrides = list(args.overrides)
     if args.episodes is not None:
         overrides.append(f"train.episodes={int(args.episodes)}")
@@ -47,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
     except SweepError as err:
-        print(f"covermarl sweep: {err}", file=sys.stderr)
+        print(f"covermarl sweep: error: {err}", file=sys.stderr)
         return 2
     print(aggregate_markdown(result.rows), end="")
     print(

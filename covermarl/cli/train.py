@@ -6,9 +6,9 @@ import argparse
 import json
 from pathlib import Path
 
-from covermarl.algos.base import NonFiniteLossError
-from covermarl.training.checkpoint import CheckpointError
-from covermarl.training.config import ConfigError, load_experiment_config
+from covermarl.checks import input_file, output_dir, positive_int
+from covermarl.errors import UsageError
+from covermarl.training.config import load_experiment_config
 from covermarl.training.off_policy import train
 
 __all__ = ["add_arguments", "run"]
@@ -17,7 +17,7 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`covermarl train` options."""
     parser.add_argument("--config", help="experiment YAML (default: DIR/config.yaml on --resume)")
-    parser.add_argument("--episodes", type=int, help="override train.episodes")
+    parser.add_argument("--episodes", type=positive_int, help="override train.episodes")
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a config value, e.g. --set algo.share_parameters=true (repeatable)",
@@ -36,13 +36,18 @@ def run(args: argparse.Namespace) -> int:
         overrides.append(f"train.device={args.device}")
     if args.resume:
         out = Path(args.resume)
+        if not (out / "last.pt").is_file():
+            raise UsageError(f"--resume {out}: no last.pt there to resume from")
         cfg_path = args.config or out / "config.yaml"
     else:
         if not args.config:
-            print("covermarl train: --config is required (or --resume DIR)")
-            return 2
+            raise UsageError("--config is required (or --resume DIR)")
         cfg_path = args.config
         out = Path(args.out) if args.out else Path("runs") / Path(args.config).stem
+        if (out / "last.pt").exists():
+            raise UsageError(f"--out {out} already holds a run (last.pt); use --resume {out}")
+    input_file(cfg_path, "--config")
+    output_dir(out, "--resume" if args.resume else "--out")
     try:
         config = load_experiment_config(cfg_path, overrides)
         summary = train(
@@ -53,9 +58,8 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             final_eval=not args.no_final_eval,
         )
-    except (ConfigError, CheckpointError, FileExistsError, NonFiniteLossError) as err:
-        print(f"covermarl train: {type(err).__name__}: {err}")
-        return 1
+    except FileExistsError as err:  # raced with another writer since the check above
+        raise UsageError(str(err)) from err
     brief = {k: v for k, v in summary.items() if k != "final_eval"}
     if summary["final_eval"] is not None:
         brief["final_coverage_pct"] = summary["final_eval"]["summary"]["coverage_pct"]["mean"]

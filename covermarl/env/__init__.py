@@ -1,7 +1,7 @@
 """The coverage environment: config, batched core, PettingZoo adapter."""
 
 from covermarl.env.config import EnvConfig, load_env_preset
-from covermarl.env.core import CoverageCore, EnvStateError
+from covermarl.env.core import CoverageCore, EnvStateError, SeedError
 from covermarl.env.mapfiles import MapData, MapError, MapWarning, load_map, read_map
 from covermarl.env.types import (
     ACTION_NAMES,
@@ -25,6 +25,7 @@ __all__ = [
     "MapError",
     "MapWarning",
     "Observation",
+    "SeedError",
     "StepResult",
     "World",
     "load_env_preset",

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from covermarl.checks import positive_int
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
@@ -41,11 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--observation", choices=["pil", "etr"], default=None,
                         help="override the preset's observation")  # fmt: skip
     parser.add_argument("--window", type=int, default=None, help="override the window z")
-    parser.add_argument("--num-envs", type=int, default=1024, help="E of the batched core")
-    parser.add_argument("--steps", type=int, default=200, help="timed batched steps")
-    parser.add_argument("--repeats", type=int, default=5,
+    parser.add_argument("--num-envs", type=positive_int, default=1024, help="E of the batched core")
+    parser.add_argument("--steps", type=positive_int, default=200, help="timed batched steps")
+    parser.add_argument("--repeats", type=positive_int, default=5,
                         help="times the batched loop is run; the median is reported")  # fmt: skip
-    parser.add_argument("--pz-steps", type=int, default=2000, help="timed PettingZoo steps")
+    parser.add_argument(
+        "--pz-steps", type=positive_int, default=2000, help="timed PettingZoo steps"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--set",
@@ -192,8 +195,6 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with an EnvConfig field")
         changes[key.strip()] = yaml.safe_load(raw)
     cfg = cfg.replace(**changes) if changes else cfg
-    if min(args.num_envs, args.steps, args.pz_steps, args.repeats) < 1:
-        raise ValueError("--num-envs, --steps, --pz-steps and --repeats must be >= 1")
     core = bench_core(cfg, args.num_envs, args.steps, args.seed, args.repeats)
     pz = bench_pettingzoo(cfg, args.pz_steps, args.seed)
     out = {

@@ -7,11 +7,36 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from covermarl.config_io import ConfigError, configs_dir, from_dict, load_yaml
+from covermarl.config_io import ConfigError, configs_dir, from_dict, load_yaml, validate
 
 MapGenerator = Literal["random", "warehouse"]
 ObservationKind = Literal["pil", "etr"]
 InvalidAction = Literal["raise", "noop"]
+
+# documented range of each numeric field (`covermarl.config_io.validate`); the types, the
+# `Literal` choices and finiteness (no NaN / inf) are checked for every field
+_BOUNDS = {
+    "height": ">= 1",
+    "width": ">= 1",
+    "n_static_obstacles": ">= 0",
+    "n_agents": ">= 1",
+    "n_dynamic_obstacles": ">= 0",
+    "max_steps": ">= 1",
+    "battery_capacity": "> 0",
+    "idle_drain": ">= 0",
+    "reward_cover": ">= 0",
+    "overlap_scale": ">= 0",
+    "overlap_power": ">= 0",
+    "overlap_cap": ">= 0",
+    "lambda1": ">= 0",
+    "lambda2": ">= 0",
+    "lambda3": ">= 0",
+    "collision_penalty": ">= 0",
+    "proximity_penalty": ">= 0",
+    "d_margin": ">= 0",
+    "cell_size_m": "> 0",
+    "comm_range": ">= 0",
+}
 
 
 @dataclass(frozen=True)
@@ -19,53 +44,58 @@ class EnvConfig:
     """Configuration of the multi-agent coverage environment (paper sections 3 and 5.1)."""
 
     height: int = 10
-    """Grid rows M. Ignored (taken from the layout) when `layout` is given."""
+    """Grid rows M (>= 1). Ignored (taken from the layout) when `layout` is given."""
     width: int = 10
-    """Grid columns N. Ignored (taken from the layout) when `layout` is given."""
+    """Grid columns N (>= 1). Ignored (taken from the layout) when `layout` is given."""
     layout: tuple[str, ...] | None = None
     """Fixed map as rows of `#` (static obstacle) and `.` (free); None = generate per episode."""
     n_static_obstacles: int = 15
-    """Static obstacle cells the generator places (paper: 15 on 10x10, 40 on 20x20)."""
+    """Static obstacle cells the generator places (>= 0; paper: 15 on 10x10, 40 on 20x20).
+    The generator keeps fixed `agent_starts` / `dynamic_starts` free."""
     map_generator: MapGenerator = "random"
     """`random`: uniform scatter; `warehouse`: shelf segments in rows separated by aisles."""
     n_agents: int = 3
-    """Team size k (paper: 3 on 10x10, 5 on 20x20)."""
+    """Team size k (>= 1; paper: 3 on 10x10, 5 on 20x20)."""
     agent_starts: tuple[tuple[int, int], ...] | None = None
     """Fixed (row, col) start per agent; None = distinct random free cells per episode."""
     n_dynamic_obstacles: int = 0
-    """Obstacles doing a seeded random walk over free cells, moving before the agents."""
+    """Obstacles (>= 0) doing a seeded random walk over free cells, moving before the agents."""
     dynamic_starts: tuple[tuple[int, int], ...] | None = None
     """Fixed (row, col) start per dynamic obstacle; None = random free cells per episode."""
     max_steps: int = 90
-    """Horizon: the episode is truncated after this many steps (paper: 90 / 140)."""
+    """Horizon (>= 1): the episode is truncated after this many steps (paper: 90 / 140)."""
     observation: ObservationKind = "etr"
     """`pil`: one channel of cell codes + position; `etr`: 3 channels incl. visit counts."""
     window: int = 5
     """Side z of the square perception window centred on the agent (odd, >= 3)."""
     battery_capacity: float | None = None
-    """Energy budget B_k per agent; None = unlimited. An empty battery terminates the agent."""
+    """Energy budget B_k per agent (> 0); None = unlimited. An empty battery terminates the
+    agent."""
     idle_drain: float = 0.0
-    """Battery drained by a NoOp step (moves drain lambda1 * d)."""
+    """Battery drained by a NoOp step (>= 0; moves drain lambda1 * d)."""
     reward_cover: float = 10.0
-    """R_cover for entering a cell with V_tot = 0."""
+    """R_cover for entering a cell with V_tot = 0 (>= 0)."""
     overlap_scale: float = 0.5
     """R_overlap = -min(overlap_scale * V_tot^overlap_power, overlap_cap) on a revisit."""
     overlap_power: float = 1.5
-    """Exponent of the overlap penalty."""
+    """Exponent of the overlap penalty (>= 0). `overlap_scale` is >= 0 too."""
     overlap_cap: float = 5.0
-    """Largest overlap penalty magnitude."""
+    """Largest overlap penalty magnitude (>= 0: a revisit never earns a reward)."""
     lambda1: float = 0.11
-    """Energy per unit distance: R_energy = -(lambda1 d + lambda2 theta) for a move attempt."""
+    """Energy per unit distance (>= 0, also the battery a move drains): R_energy =
+    -(lambda1 d + lambda2 theta) for a move attempt."""
     lambda2: float = 0.0
-    """Energy per degree of turn (no rotation actions here, so theta = 0)."""
+    """Energy per degree of turn (>= 0; no rotation actions here, so theta = 0)."""
     lambda3: float = 0.15
-    """Energy penalty for a NoOp step."""
+    """Energy penalty for a NoOp step (>= 0)."""
     collision_penalty: float = 10.0
-    """Magnitude of R_collision when the target cell was occupied (the move failed)."""
+    """Magnitude (>= 0) of R_collision when the target cell was occupied (the move failed)."""
     proximity_penalty: float = 1.0
-    """Magnitude of R_collision when a dynamic obstacle is within `d_margin` after the move."""
+    """Magnitude (>= 0) of R_collision when a dynamic obstacle is within `d_margin` after the
+    move."""
     d_margin: int = 1
-    """Manhattan margin to dynamic obstacles (inside the window) that triggers the -1 penalty."""
+    """Manhattan margin (>= 0) to dynamic obstacles (inside the window) that triggers the -1
+    penalty."""
     invalid_action: InvalidAction = "raise"
     """A masked action raises ValueError (`raise`) or is played as NoOp (`noop`)."""
     map_file: str | None = None
@@ -87,81 +117,67 @@ class EnvConfig:
     `Observation.coverage_map` (E,k,2,G,G): covered and free fraction of each block; 0 = off."""
 
     def __post_init__(self) -> None:
+        validate(self, "env", _BOUNDS)
         if self.map_file is not None and self.layout is None:
             self._read_map_file()
         elif self.cell_size_m is not None and self.map_file is None:
-            raise ConfigError("cell_size_m needs a map_file")
+            raise ConfigError("env.cell_size_m needs a map_file")
         if self.layout is not None:
-            rows = [str(r) for r in self.layout]
+            rows = self.layout
             if not rows or not rows[0]:
-                raise ConfigError("layout must have at least one non-empty row")
+                raise ConfigError("env.layout must have at least one non-empty row")
             if len({len(r) for r in rows}) != 1:
                 lengths = [len(r) for r in rows]
-                raise ConfigError(f"layout is ragged: row lengths {lengths}")
+                raise ConfigError(f"env.layout is ragged: row lengths {lengths}")
             bad = sorted({c for r in rows for c in r} - {"#", "."})
             if bad:
-                raise ConfigError(f"layout has unknown characters {bad}; use '#' and '.'")
-            object.__setattr__(self, "layout", tuple(rows))
+                raise ConfigError(f"env.layout has unknown characters {bad}; use '#' and '.'")
             object.__setattr__(self, "height", len(rows))
             object.__setattr__(self, "width", len(rows[0]))
-        if self.height < 1 or self.width < 1:
-            raise ConfigError(f"grid must be at least 1x1, got {self.height}x{self.width}")
         if self.window < 3 or self.window % 2 == 0:
-            raise ConfigError(f"window must be odd and >= 3, got {self.window}")
-        if self.n_agents < 1:
-            raise ConfigError(f"n_agents must be >= 1, got {self.n_agents}")
-        if self.max_steps < 1:
-            raise ConfigError(f"max_steps must be >= 1, got {self.max_steps}")
-        if self.n_static_obstacles < 0 or self.n_dynamic_obstacles < 0:
-            raise ConfigError("obstacle counts must be >= 0")
-        if self.d_margin < 0:
-            raise ConfigError(f"d_margin must be >= 0, got {self.d_margin}")
-        if self.battery_capacity is not None and self.battery_capacity <= 0:
-            raise ConfigError(f"battery_capacity must be > 0 or None, got {self.battery_capacity}")
-        if self.idle_drain < 0:
-            raise ConfigError(f"idle_drain must be >= 0, got {self.idle_drain}")
-        if self.comm_range is not None and self.comm_range < 0:
-            raise ConfigError(f"comm_range must be >= 0 or None, got {self.comm_range}")
+            raise ConfigError(f"env.window must be odd and >= 3, got {self.window}")
         if self.coverage_map != 0 and (self.coverage_map < 3 or self.coverage_map % 2 == 0):
-            raise ConfigError(f"coverage_map must be 0 or odd and >= 3, got {self.coverage_map}")
+            raise ConfigError(
+                f"env.coverage_map must be 0 or odd and >= 3, got {self.coverage_map}"
+            )
+        h, w = self.height, self.width
+        if self.layout is None and self.n_static_obstacles >= h * w:
+            raise ConfigError(
+                f"env.n_static_obstacles={self.n_static_obstacles} does not fit a {h}x{w} grid "
+                f"({h * w} cells; at most {h * w - 1} leave a free cell)"
+            )
         free = self.free_cell_count()
         if self.n_agents + self.n_dynamic_obstacles > free:
+            where = "the layout" if self.layout is not None else "the generated map"
             raise ConfigError(
-                f"{self.n_agents} agents + {self.n_dynamic_obstacles} dynamic obstacles do not "
-                f"fit on {free} free cells"
+                f"env.n_agents={self.n_agents} agents + env.n_dynamic_obstacles="
+                f"{self.n_dynamic_obstacles} do not fit on the {free} free cells of {where}"
             )
-        if self.agent_starts is not None:
-            starts = tuple((int(r), int(c)) for r, c in self.agent_starts)
-            object.__setattr__(self, "agent_starts", starts)
-            if len(starts) != self.n_agents:
+        self._check_starts("agent_starts", self.agent_starts, self.n_agents, "agents")
+        self._check_starts(
+            "dynamic_starts", self.dynamic_starts, self.n_dynamic_obstacles, "dynamic obstacles"
+        )
+        clash = sorted(set(self.dynamic_starts or ()) & set(self.agent_starts or ()))
+        if clash:
+            raise ConfigError(f"env.dynamic_starts {clash} are also agent starts")
+
+    def _check_starts(
+        self, name: str, starts: tuple[tuple[int, int], ...] | None, count: int, what: str
+    ) -> None:
+        """Fixed starts: one distinct in-grid free cell per agent (or dynamic obstacle)."""
+        if starts is None:
+            return
+        if len(starts) != count:
+            raise ConfigError(f"env.{name} has {len(starts)} cells for {count} {what}")
+        if len(set(starts)) != len(starts):
+            raise ConfigError(f"env.{name} are not distinct: {list(starts)}")
+        for i, (r, c) in enumerate(starts):
+            if not (0 <= r < self.height and 0 <= c < self.width):
                 raise ConfigError(
-                    f"agent_starts has {len(starts)} cells for {self.n_agents} agents"
+                    f"env.{name}[{i}] = {(r, c)} is outside the {self.height}x{self.width} grid"
                 )
-            if len(set(starts)) != len(starts):
-                raise ConfigError(f"agent_starts are not distinct: {starts}")
-            for r, c in starts:
-                if not (0 <= r < self.height and 0 <= c < self.width):
-                    raise ConfigError(f"agent start {(r, c)} is outside the grid")
-                if self.layout is not None and self.layout[r][c] == "#":
-                    raise ConfigError(f"agent start {(r, c)} is on a static obstacle")
-        if self.dynamic_starts is not None:
-            dyn = tuple((int(r), int(c)) for r, c in self.dynamic_starts)
-            object.__setattr__(self, "dynamic_starts", dyn)
-            if len(dyn) != self.n_dynamic_obstacles:
-                raise ConfigError(
-                    f"dynamic_starts has {len(dyn)} cells for {self.n_dynamic_obstacles} "
-                    "dynamic obstacles"
-                )
-            if len(set(dyn)) != len(dyn):
-                raise ConfigError(f"dynamic_starts are not distinct: {dyn}")
-            clash = sorted(set(dyn) & set(self.agent_starts or ()))
-            if clash:
-                raise ConfigError(f"dynamic_starts {clash} are also agent starts")
-            for r, c in dyn:
-                if not (0 <= r < self.height and 0 <= c < self.width):
-                    raise ConfigError(f"dynamic obstacle start {(r, c)} is outside the grid")
-                if self.layout is not None and self.layout[r][c] == "#":
-                    raise ConfigError(f"dynamic obstacle start {(r, c)} is on a static obstacle")
+            if self.layout is not None and self.layout[r][c] == "#":
+                raise ConfigError(f"env.{name}[{i}] = {(r, c)} is on a static obstacle")
 
     def _read_map_file(self) -> None:
         """Set `layout` (and a floor plan's dynamic obstacles) from `map_file`."""
@@ -185,12 +201,10 @@ class EnvConfig:
         return self.n_agents
 
     def replace(self, **changes: Any) -> EnvConfig:
-        """A copy with some fields changed (validated again); a new `map_file` is read."""
+        """A copy with some fields changed (validated again; a layout sets height and width);
+        a new `map_file` is read."""
         if "map_file" in changes or "cell_size_m" in changes:
             changes.setdefault("layout", None)
-        if "layout" in changes and changes["layout"] is not None:
-            changes.setdefault("height", len(changes["layout"]))
-            changes.setdefault("width", len(changes["layout"][0]))
         return dataclasses.replace(self, **changes)
 
     @classmethod

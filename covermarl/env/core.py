@@ -27,6 +27,7 @@ every operand full-shape and contiguous (constants are pre-tiled to (E,k)):
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -40,6 +41,7 @@ from covermarl.env.comm import CoverageMapper, TeamKnowledge
 from covermarl.env.config import EnvConfig
 from covermarl.env.maps import generate_static, sample_starts
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
+from covermarl.errors import CovermarlError
 
 _BATTERY_EPS = 1e-9
 # up to this many agents the shared-target check compares agent pairs (a scratch-array
@@ -51,8 +53,39 @@ def _copy(value: Any) -> Any:
     return value.copy() if isinstance(value, np.ndarray) else value
 
 
-class EnvStateError(RuntimeError):
+class EnvStateError(CovermarlError, RuntimeError):
     """The environment was used out of order (e.g. step before reset)."""
+
+
+class SeedError(CovermarlError, TypeError):
+    """A seed is not an integer (floats, bools and strings are refused, never rounded)."""
+
+
+def is_int(x: Any) -> bool:
+    """x is a Python or NumPy integer (not a bool)."""
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool | np.bool_)
+
+
+def check_seeds(seed: Any, n: int) -> list[int]:
+    """`reset`'s seed argument -> E Python ints: an int (env i gets seed + i) or n ints.
+    Python and NumPy integers are accepted; anything else raises `SeedError`."""
+    if is_int(seed):
+        return [int(seed) + i for i in range(n)]
+    if isinstance(seed, np.ndarray) and seed.ndim == 1:
+        seed = seed.tolist() if seed.dtype.kind in "iu" else list(seed)
+    if isinstance(seed, list | tuple):
+        bad = [s for s in seed if not is_int(s)]
+        if bad:
+            raise SeedError(
+                f"seeds must be integers, got {bad[0]!r} ({type(bad[0]).__name__}) in {seed!r}"
+            )
+        if len(seed) != n:
+            raise ValueError(f"reset got {len(seed)} seeds for {n} envs")
+        return [int(s) for s in seed]
+    raise SeedError(
+        f"seed must be an integer, a sequence of {n} integers or None, got {seed!r} "
+        f"({type(seed).__name__})"
+    )
 
 
 def dynamic_choices(keys: np.ndarray, t: np.ndarray, n_obstacles: int) -> np.ndarray:
@@ -270,14 +303,13 @@ class CoverageCore:
     # ------------------------------------------------------------------ reset
     def reset(self, seed: int | Sequence[int] | None = None) -> Observation:
         """Start a new episode in every env. seed: int (env i gets seed + i), E ints, or None
-        (continue each env's episode sequence; fresh entropy on the first reset)."""
+        (continue each env's episode sequence; fresh entropy on the first reset). Python and
+        NumPy integers only: a float, bool or string raises `SeedError`."""
         n = self.num_envs
         if seed is None and not self._seeded:
             seed = [int(s) for s in np.random.SeedSequence().generate_state(n, np.uint64)]
         if seed is not None:
-            seeds = [int(seed) + i for i in range(n)] if np.isscalar(seed) else list(seed)  # type: ignore[arg-type]
-            if len(seeds) != n:
-                raise ValueError(f"reset got {len(seeds)} seeds for {n} envs")
+            seeds = check_seeds(seed, n)
             # `seed_key` of every seed, in one vectorised mix
             wrapped = np.array([int(s) % (1 << 64) for s in seeds], dtype=np.uint64)
             self._env_keys[:] = hrng.splitmix64(wrapped)

@@ -16,6 +16,7 @@ from scipy import ndimage
 
 from covermarl.env import rng as hrng
 from covermarl.env.config import EnvConfig
+from covermarl.errors import CovermarlError
 
 _MAX_TRIES = 200
 # entries per block of the per-cell hash arrays (`_blocks`): the obstacle scatter does
@@ -23,7 +24,7 @@ _MAX_TRIES = 200
 _SCATTER_BLOCK, _STARTS_BLOCK = 1 << 15, 1 << 17
 
 
-class MapGenerationError(RuntimeError):
+class MapGenerationError(CovermarlError, RuntimeError):
     """No connected map could be generated for the configuration."""
 
 
@@ -128,19 +129,28 @@ def _connected_label(static: np.ndarray) -> np.ndarray:
     return (hi > 0) & (hi == before + 1)
 
 
-def _scatter(h: int, w: int, n: int, keys: np.ndarray, eps: np.ndarray, a: int) -> np.ndarray:
-    """(D,H,W): the n cells of lowest hash priority become obstacles."""
+def _scatter(
+    h: int, w: int, n: int, keys: np.ndarray, eps: np.ndarray, a: int, keep: np.ndarray
+) -> np.ndarray:
+    """(D,H,W): the n cells of lowest hash priority become obstacles, never the flat cells
+    `keep` (fixed starts). Every other cell keeps its priority, so without `keep` the maps
+    are those of a generator that knows nothing of it."""
     d = len(keys)
-    if n == 0 or n >= h * w:
-        return np.full((d, h, w), n > 0)
-    cells = np.arange(h * w)[None, :]
-    static = np.empty((d, h * w), dtype=bool)
+    cells = np.arange(h * w) if keep.size == 0 else np.setdiff1d(np.arange(h * w), keep)
+    if n == 0 or n >= cells.size:
+        static = np.zeros((d, h * w), dtype=bool)
+        static[:, cells] = n > 0
+        return static.reshape(d, h, w)
+    static = np.zeros((d, h * w), dtype=bool)
     for b in _blocks(d, h * w, _SCATTER_BLOCK):
-        prio = hrng.hash_u64(keys[b, None], eps[b, None], hrng.MAP, a, cells)
+        prio = hrng.hash_u64(keys[b, None], eps[b, None], hrng.MAP, a, cells[None, :])
         # hashes of distinct cells are distinct (splitmix64 is a bijection), so the n
         # smallest are exactly the cells up to the n-th smallest value
         kth = np.partition(prio, n - 1, axis=1)[:, n - 1 : n]
-        np.less_equal(prio, kth, out=static[b])
+        if keep.size == 0:
+            np.less_equal(prio, kth, out=static[b])
+        else:
+            static[b, cells] = prio <= kth
     return static.reshape(d, h, w)
 
 
@@ -151,8 +161,12 @@ def _blocks(d: int, cells: int, size: int) -> list[slice]:
     return [slice(i, min(i + step, d)) for i in range(0, d, step)]
 
 
-def _warehouse(h: int, w: int, n: int, rng: np.random.Generator) -> np.ndarray:
-    """(H,W): shelf segments (length 2-4) along every third row, cross-aisles between."""
+def _warehouse(
+    h: int, w: int, n: int, rng: np.random.Generator, keep: np.ndarray | None = None
+) -> np.ndarray:
+    """(H,W): shelf segments (length 2-4) along every third row, cross-aisles between; the
+    cells of the (H,W) bool `keep` (fixed starts) stay free. Without `keep` the draws are
+    those of a generator that knows nothing of it."""
     static = np.zeros((h, w), dtype=bool)
     segments: list[tuple[int, int, int]] = []
     for r in range(1, h - 1, 3):
@@ -164,13 +178,19 @@ def _warehouse(h: int, w: int, n: int, rng: np.random.Generator) -> np.ndarray:
     placed = 0
     for i in rng.permutation(len(segments)):
         r, c0, c1 = segments[int(i)]
-        take = min(c1 - c0, n - placed)
-        static[r, c0 : c0 + take] = True
+        if keep is None:
+            take = min(c1 - c0, n - placed)
+            static[r, c0 : c0 + take] = True
+        else:  # a kept cell splits the shelf
+            cols = [c for c in range(c0, c1) if not keep[r, c]][: n - placed]
+            take = len(cols)
+            static[r, cols] = True
         placed += take
         if placed == n:
             break
     if placed < n:  # shelves full (or none fit): scatter the rest on aisle cells
-        free = np.flatnonzero(~static.ravel())
+        blocked = static if keep is None else static | keep
+        free = np.flatnonzero(~blocked.ravel())
         static.ravel()[rng.choice(free, size=n - placed, replace=False)] = True
     return static
 
@@ -179,7 +199,8 @@ def generate_static(config: EnvConfig, keys: np.ndarray, eps: np.ndarray) -> np.
     """(D,H,W) bool static obstacles for envs with keys (D,) uint64 at episodes eps (D,).
 
     A fixed `layout` is broadcast (after checking it is connected); generators retry with a
-    new attempt counter until the free region is connected.
+    new attempt counter until the free region is connected. Fixed `agent_starts` and
+    `dynamic_starts` are kept free (configs without them get the same maps as before).
     """
     d = len(keys)
     if config.layout is not None:
@@ -188,14 +209,22 @@ def generate_static(config: EnvConfig, keys: np.ndarray, eps: np.ndarray) -> np.
             raise MapGenerationError("layout's free cells are not one connected region")
         return np.broadcast_to(static, (d, *static.shape)).copy()
     h, w, n = config.height, config.width, config.n_static_obstacles
+    fixed = [*(config.agent_starts or ()), *(config.dynamic_starts or ())]
+    keep = np.array([r * w + c for r, c in fixed], dtype=np.int64)
+    keep_grid = None
+    if fixed:
+        keep_grid = np.zeros((h, w), dtype=bool)
+        keep_grid.ravel()[keep] = True
     out = np.zeros((d, h, w), dtype=bool)
     todo = np.arange(d)
     for attempt in range(_MAX_TRIES):
         if config.map_generator == "warehouse":
             seeds = hrng.hash_u64(keys[todo], eps[todo], hrng.MAP, attempt)
-            cand = np.stack([_warehouse(h, w, n, np.random.default_rng(int(s))) for s in seeds])
+            cand = np.stack(
+                [_warehouse(h, w, n, np.random.default_rng(int(s)), keep_grid) for s in seeds]
+            )
         else:
-            cand = _scatter(h, w, n, keys[todo], eps[todo], attempt)
+            cand = _scatter(h, w, n, keys[todo], eps[todo], attempt, keep)
         ok = connected(cand)
         out[todo[ok]] = cand[ok]
         todo = todo[~ok]

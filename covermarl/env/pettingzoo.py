@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,7 @@ from pettingzoo import ParallelEnv
 
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
-from covermarl.env.core import CoverageCore, EnvStateError
+from covermarl.env.core import CoverageCore, EnvStateError, SeedError, is_int
 from covermarl.env.render import ansi_frame, rgb_frame
 from covermarl.env.types import N_ACTIONS, NOOP, REWARD_TERMS, Observation
 
@@ -87,10 +88,12 @@ class CoverageParallelEnv(ParallelEnv):
     battery is empty; all are truncated after `max_steps` steps. A move drains
     `lambda1 * 1` of battery, a NoOp `idle_drain`.
 
-    **Reset.** `reset(seed=None, options=None)`: `seed` fixes the episode (same seed, same
-    episode); None continues the env's episode sequence. `options` may hold `layout` (rows of
-    `#`/`.`) and `agent_starts` (list of (row, col)); they apply to that reset only (the next
-    reset without them returns to the constructor's config). Other option keys are ignored.
+    **Reset.** `reset(seed=None, options=None)`: `seed` (an integer; a float, bool or string
+    raises `SeedError`) fixes the episode (same seed, same episode); None continues the env's
+    episode sequence. `options` (a dict, else `ConfigError`) may hold `layout` (rows of
+    `#`/`.`, the env's H x W) and `agent_starts` (list of (row, col), kept free on generated
+    maps); they apply to that reset only (the next reset without them returns to the
+    constructor's config). Other option keys are ignored.
 
     **Render.** `render_mode="rgb_array"`: `(H*16, W*16, 3) uint8`; `"ansi"`: a string (see
     `covermarl.env.render`).
@@ -160,6 +163,15 @@ class CoverageParallelEnv(ParallelEnv):
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
         """Start an episode -> (observations, infos) for every agent (see the class doc)."""
+        if seed is not None and not is_int(seed):
+            raise SeedError(
+                f"seed must be an integer or None, got {seed!r} ({type(seed).__name__})"
+            )
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigError(
+                f"reset options must be a dict (keys {list(_RESET_OPTIONS)}), got "
+                f"{type(options).__name__} {options!r}"
+            )
         changes = {key: options[key] for key in _RESET_OPTIONS if options and key in options}
         config = self.base_config.replace(**changes) if changes else self.base_config
         if config != self.config:
@@ -176,9 +188,9 @@ class CoverageParallelEnv(ParallelEnv):
         base = self.base_config
         if (config.height, config.width) != (base.height, base.width):
             raise ConfigError(
-                f"reset layout is {config.height}x{config.width}, but this env was "
-                f"built {self.base_config.height}x{self.base_config.width}; its spaces cannot "
-                "change (make a new env)"
+                f"reset options['layout'] is {config.height}x{config.width}, expected "
+                f"{base.height}x{base.width} (this env's grid; its spaces cannot change, make a "
+                "new env for another size)"
             )
 
     def step(

@@ -17,9 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from covermarl.checks import check_device, device_name, output_dir, output_file, positive_int
 from covermarl.config_io import ConfigError, load_yaml, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore
+from covermarl.errors import CovermarlError
 from covermarl.evaluation import metrics as M
 from covermarl.evaluation.seeds import eval_seeds
 from covermarl.policy import Policy
@@ -56,7 +58,7 @@ EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
 """Keys of every object of `episodes` and their allowed JSON types."""
 
 
-class ReportSchemaError(ValueError):
+class ReportSchemaError(CovermarlError, ValueError):
     """An evaluation report does not have the documented structure."""
 
 

@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from covermarl.config_io import check as _check
+from covermarl.config_io import validate
 from covermarl.models.mlp import check_obs, normalise_obs_grid
 
 __all__ = ["CuriosityConfig", "CuriosityLoss", "CuriosityModule", "RunningMeanStd"]
@@ -61,13 +61,16 @@ class CuriosityConfig:
     """Divide R_curiosity by its running standard deviation."""
 
     def __post_init__(self) -> None:
-        _check(
-            0.0 <= self.alpha_curiosity <= 1.0,
-            f"curiosity.alpha_curiosity must be in [0, 1], got {self.alpha_curiosity}",
+        validate(
+            self,
+            "curiosity",
+            {
+                "alpha_curiosity": "[0, 1]",
+                "lr": "> 0",
+                "embed_dim": ">= 1",
+                "inverse_weight": ">= 0",
+            },
         )
-        _check(self.lr > 0, f"curiosity.lr must be > 0, got {self.lr}")
-        _check(self.embed_dim >= 1, f"curiosity.embed_dim must be >= 1, got {self.embed_dim}")
-        _check(self.inverse_weight >= 0, "curiosity.inverse_weight must be >= 0")
 
 
 class CuriosityLoss(NamedTuple):

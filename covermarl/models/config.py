@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from covermarl.config_io import check as _check
+from covermarl.config_io import validate
 
 __all__ = [
     "ACTOR_KINDS",
@@ -42,10 +43,7 @@ class ModelConfig:
     measured effect: docs/training.md)."""
 
     def __post_init__(self) -> None:
-        _check(
-            all(h > 0 for h in (*self.actor_hidden, *self.critic_hidden)),
-            "model hidden widths must be > 0",
-        )
+        validate(self, "model", {"actor_hidden": ">= 1", "critic_hidden": ">= 1"})
         _check(
             self.actor_conv2_stride in (1, 2),
             f"model.actor_conv2_stride must be 1 or 2, got {self.actor_conv2_stride}",

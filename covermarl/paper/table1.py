@@ -40,8 +40,10 @@ from typing import Any
 
 import numpy as np
 
+from covermarl.checks import output_dir, positive_int
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
+from covermarl.errors import CovermarlError
 from covermarl.evaluation.metrics import lower_bound_steps
 from covermarl.io import write_json_atomic, write_text_atomic
 from covermarl.planners import PLANNERS
@@ -104,7 +106,7 @@ class Table1Result:
     """Failed training and planner trials (the command exits 1 when > 0)."""
 
 
-class ReproduceError(RuntimeError):
+class ReproduceError(CovermarlError, RuntimeError):
     """The reproduction cannot run: missing configs, or a stage produced nothing to report."""
 
 

@@ -19,10 +19,19 @@ Engines (existing ones, no scheduler of our own):
 
 Resumable: a trial whose `result.json` exists (written atomically, last) is skipped; a trial
 interrupted mid-training resumes from its run folder's `last.pt` (`train_trial` passes
-`resume=True` when there is one). A trial that raises writes `error.txt` (error + traceback) in
-its run folder and the sweep records it; the other trials go on. The sweep folder collects
-`trials.json` (every trial's record and held-out summary), `aggregate.md` and `aggregate.csv`
-(mean and 95% CI across seeds per config).
+`resume=True` when there is one). Trials are keyed by what they run: `trial.json` in the run
+folder holds the resolved config (overrides and seed applied; for a config that is not an
+experiment config, its file hash and the overrides). A rerun whose trial resolves to another
+config is refused before any work, naming the changed keys, unless only `train.episodes`,
+`train.device` or `train.torch_threads` changed: then the trial runs again, resuming from
+`last.pt`. Workers die with the driver (a parent-death watchdog in each pool worker), and a
+trial holds a lock on its run folder while it runs, so a second writer is detected and
+refused; a second sweep into the same folder is refused by the sweep lock.
+
+A trial that raises writes `error.txt` (error + traceback) in its run folder and the sweep
+records it; the other trials go on. The sweep folder collects `trials.json` (every trial's
+record and held-out summary), `aggregate.md` and `aggregate.csv` (mean and 95% CI across seeds
+per config).
 """
 
 from __future__ import annotations
@@ -30,11 +39,14 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import contextlib
+import fcntl
+import hashlib
 import json
 import multiprocessing
 import os
 import re
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -42,6 +54,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from covermarl.config_io import ConfigError, differences
+from covermarl.errors import CovermarlError
 from covermarl.io import write_json_atomic, write_text_atomic
 from covermarl.runs.aggregate import AggregateRow, aggregate_records, rows_to_json
 from covermarl.runs.aggregate import to_csv as aggregate_csv
@@ -52,14 +66,24 @@ TrialFn = Callable[[str, int, str, tuple[str, ...]], Mapping[str, Any]]
 
 ENGINES = ("local", "ray")
 RESULT_FILE = "result.json"
+TRIAL_FILE = "trial.json"
+LOCK_FILE = ".trial.lock"
+SWEEP_LOCK = ".sweep.lock"
+RESUMABLE_KEYS = ("train.episodes", "train.device", "train.torch_threads")
+"""Keys a finished trial may change on a rerun: the trial then runs again from `last.pt`."""
+TRIAL_LOCK_WAIT_S = 10.0
+"""How long a trial waits for its run folder's lock (an orphaned worker exits within 1 s)."""
 ERROR_FILE = "error.txt"
 LOG_FILE = "trial.log"
 _SEED_TOKEN = re.compile(r"(\d+)(?:-(\d+))?")
 RAY_MISSING = "the ray engine needs Ray, which is an optional extra: pip install 'covermarl[ray]'"
 
 
-class SweepError(RuntimeError):
-    """A sweep cannot start: bad seeds, duplicate config names, missing engine."""
+class SweepError(CovermarlError, RuntimeError):
+    """A sweep cannot start: bad seeds, duplicate config names, missing engine, changed
+    trials, a folder in use."""
+
+    exit_status = 2
 
 
 @dataclass(frozen=True)
@@ -206,6 +230,90 @@ def _cached_record(trial: Trial) -> dict[str, Any] | None:
     return _record(trial, "cached", result=result)
 
 
+def trial_identity(trial: Trial, resolve: bool) -> dict[str, Any]:
+    """What a trial runs, for `trial.json`: the resolved experiment config (`resolve`: the
+    default trial, whose config must load; otherwise when it loads), else the config file's
+    sha256 and the overrides."""
+    from covermarl.training.config import load_experiment_config
+
+    path = Path(trial.config_path)
+    ident: dict[str, Any] = {
+        "config_path": trial.config_path,
+        "seed": trial.seed,
+        "overrides": list(trial.overrides),
+        "config_sha256": hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None,
+        "config": None,
+    }
+    try:
+        cfg = load_experiment_config(path, [*trial.overrides, f"train.seed={trial.seed}"])
+        ident["config"] = cfg.to_dict()
+    except ConfigError as err:
+        if resolve:
+            raise SweepError(f"trial {trial.config} seed {trial.seed}: {err}") from err
+    return ident
+
+
+def trial_changes(old: Mapping[str, Any], new: Mapping[str, Any]) -> tuple[list[str], list[str]]:
+    """(changes that forbid reusing the run folder, changes a resume absorbs) between two
+    `trial_identity` objects."""
+    if old.get("config") is not None and new.get("config") is not None:
+        diff = differences(old["config"], new["config"])
+        soft = [d for d in diff if d.split(":", 1)[0] in RESUMABLE_KEYS]
+        return [d for d in diff if d not in soft], soft
+    keys = ("config_sha256", "overrides", "seed")
+    return differences({k: old.get(k) for k in keys}, {k: new.get(k) for k in keys}), []
+
+
+@contextlib.contextmanager
+def _locked(path: Path, wait_s: float, what: str) -> Any:
+    """Hold an exclusive `flock` on `path` (the holder's pid written in it); wait up to
+    `wait_s` for another holder, then raise `SweepError` naming it. The lock dies with its
+    process, so a killed driver or worker never leaves a stale one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+                    raise SweepError(
+                        f"{what} is in use by another process (pid {holder}); wait for it to "
+                        "finish or stop it"
+                    ) from None
+                time.sleep(0.1)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool worker initializer: exit as soon as the driver process is gone (SIGKILL
+    included), so no orphan keeps writing into a trial folder. Linux also gets the kernel's
+    parent-death signal; everywhere a daemon thread polls the parent pid."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):  # best effort: the poll below still runs
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the driver died before the watchdog was set up
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="covermarl-parent-watchdog", daemon=True).start()
+
+
 def _limit_threads(threads: int) -> None:
     """Keep one trial to `threads` intra-op threads (torch and the BLAS it links)."""
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
@@ -227,6 +335,15 @@ def execute_trial(trial_fn: TrialFn, trial: Trial, threads: int | None = None) -
     run_dir = Path(trial.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    try:
+        with _locked(run_dir / LOCK_FILE, TRIAL_LOCK_WAIT_S, f"trial folder {run_dir}"):
+            return _execute_locked(trial_fn, trial, run_dir, t0)
+    except SweepError as err:
+        return _record(trial, "failed", error=f"SweepError: {err}", traceback=None)
+
+
+def _execute_locked(trial_fn: TrialFn, trial: Trial, run_dir: Path, t0: float) -> dict[str, Any]:
+    """`execute_trial` once the run folder is locked."""
     try:
         # the trial's own prints go to its log, keeping the sweep's progress display readable
         with (
@@ -299,7 +416,12 @@ def _run_local(
 ) -> list[dict[str, Any]]:
     ctx = multiprocessing.get_context("spawn")
     records = []
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_die_with_parent,
+        initargs=(os.getpid(),),
+    ) as pool:
         futures = {pool.submit(execute_trial, trial_fn, t, threads): t for t in trials}
         for fut in cf.as_completed(futures):
             try:
@@ -445,14 +567,77 @@ def run_sweep(
         if not Path(t.config_path).is_file() and trial_fn is None:
             raise SweepError(f"config file not found: {t.config_path}")
 
-    records: dict[tuple[str, int], dict[str, Any]] = {}
-    pending = []
+    with _locked(out / SWEEP_LOCK, 0.0, f"sweep folder {out}"):
+        return _run_trials(
+            trials, configs, seed_list, out, engine, fn, trial_fn is None, workers, address,
+            overrides, threads_per_trial, gpus_per_trial, progress,
+        )  # fmt: skip
+
+
+Records = dict[tuple[str, int], dict[str, Any]]
+
+
+def _plan(trials: Sequence[Trial], resolve: bool) -> tuple[list[Trial], Records]:
+    """Trials to run and records of finished ones; refuses (`SweepError`, before any work)
+    when a run folder holds a trial of another config."""
+    pending: list[tuple[Trial, dict[str, Any], bool]] = []
+    records: Records = {}
+    refused: list[str] = []
     for t in trials:
-        cached = _cached_record(t)
+        ident = trial_identity(t, resolve)
+        run_dir = Path(t.run_dir)
+        old_path = run_dir / TRIAL_FILE
+        rerun = False
+        if old_path.is_file():
+            try:
+                old = json.loads(old_path.read_text())
+            except json.JSONDecodeError:
+                old = {}
+            hard, soft = trial_changes(old, ident)
+            if hard:
+                refused.append(f"{t.config} seed {t.seed} ({run_dir}): " + "; ".join(hard))
+                continue
+            rerun = bool(soft)
+        elif (run_dir / RESULT_FILE).is_file():  # a result nobody can tie to a config
+            refused.append(
+                f"{t.config} seed {t.seed} ({run_dir}): no {TRIAL_FILE} says what it ran"
+            )
+            continue
+        # (a last.pt without trial.json is fine: resuming checks the config it stores)
+        cached = None if rerun else _cached_record(t)
         if cached is None:
-            pending.append(t)
+            pending.append((t, ident, rerun))
         else:
             records[(t.config, t.seed)] = cached
+    if refused:
+        raise SweepError(
+            "these trial folders hold runs of another config; use another --out, or delete "
+            "them to start over:\n  " + "\n  ".join(refused)
+        )
+    for t, ident, rerun in pending:
+        if rerun:  # the old result no longer describes the trial
+            (Path(t.run_dir) / RESULT_FILE).unlink(missing_ok=True)
+        write_json_atomic(Path(t.run_dir) / TRIAL_FILE, ident)
+    return [t for t, _, _ in pending], records
+
+
+def _run_trials(
+    trials: Sequence[Trial],
+    configs: Sequence[str | Path],
+    seed_list: list[int],
+    out: Path,
+    engine: str,
+    fn: TrialFn,
+    resolve: bool,
+    workers: int | None,
+    address: str | None,
+    overrides: Sequence[str],
+    threads_per_trial: int,
+    gpus_per_trial: float,
+    progress: bool,
+) -> SweepResult:
+    """`run_sweep` once the sweep folder is locked."""
+    pending, records = _plan(trials, resolve)
     n_workers = min(workers or default_workers(threads_per_trial), max(1, len(pending)))
     bar = _Progress(len(trials), n_workers, progress)
     for rec in records.values():

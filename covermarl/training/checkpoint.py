@@ -32,6 +32,7 @@ import torch
 
 from covermarl.algos import DEFAULT_LEARNER, learner_class
 from covermarl.env.config import EnvConfig
+from covermarl.errors import CovermarlError
 from covermarl.io import atomic_path
 from covermarl.training.config import ConfigError, ExperimentConfig
 
@@ -53,7 +54,7 @@ _OLD_KINDS = {"covermarl-maddpg": "maddpg"}
 _REQUIRED = ("format", "kind", "config", "learner")
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(CovermarlError, RuntimeError):
     """A checkpoint is missing, corrupt, of another format, or does not match the run."""
 
 

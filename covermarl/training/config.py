@@ -27,6 +27,7 @@ from covermarl.algos.maddpg import MADDPGConfig
 from covermarl.buffers.config import ReplayConfig
 from covermarl.config_io import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
 from covermarl.config_io import check as _check
+from covermarl.config_io import validate
 from covermarl.env.config import EnvConfig
 from covermarl.exploration.curiosity import CuriosityConfig
 from covermarl.io import write_text_atomic
@@ -85,19 +86,22 @@ class TrainConfig:
     """Write update metrics (losses, Q, entropy) every this many updates."""
 
     def __post_init__(self) -> None:
-        _check(self.episodes >= 1, f"train.episodes must be >= 1, got {self.episodes}")
-        _check(self.num_envs >= 1, f"train.num_envs must be >= 1, got {self.num_envs}")
-        _check(self.warmup_steps >= 0, "train.warmup_steps must be >= 0")
-        _check(
-            self.updates_per_step >= 0,
-            f"train.updates_per_step must be >= 0, got {self.updates_per_step}",
+        validate(
+            self,
+            "train",
+            {
+                "episodes": ">= 1",
+                "num_envs": ">= 1",
+                "warmup_steps": ">= 0",
+                "updates_per_step": ">= 0",
+                "eval_every": ">= 0",
+                "eval_episodes": ">= 1",
+                "checkpoint_every": ">= 1",
+                "seed": ">= 0",
+                "torch_threads": ">= 0",
+                "log_every": ">= 1",
+            },
         )
-        _check(self.eval_every >= 0, "train.eval_every must be >= 0")
-        _check(self.eval_episodes >= 1, "train.eval_episodes must be >= 1")
-        _check(self.checkpoint_every >= 1, "train.checkpoint_every must be >= 1")
-        _check(self.seed >= 0, f"train.seed must be >= 0, got {self.seed}")
-        _check(self.torch_threads >= 0, "train.torch_threads must be >= 0")
-        _check(self.log_every >= 1, "train.log_every must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -110,8 +114,7 @@ class EvalConfig:
     """Base seed of the held-out stream (`covermarl.evaluation.seeds.eval_seeds`)."""
 
     def __post_init__(self) -> None:
-        _check(self.episodes >= 1, f"eval.episodes must be >= 1, got {self.episodes}")
-        _check(self.seed >= 0, f"eval.seed must be >= 0, got {self.seed}")
+        validate(self, "eval", {"episodes": ">= 1", "seed": ">= 0"})
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,7 @@ class ExperimentConfig:
     """Final held-out evaluation."""
 
     def __post_init__(self) -> None:
+        validate(self, "config")
         _check(
             dataclasses.is_dataclass(self.algo)
             and isinstance(getattr(self.algo, "name", None), str),

@@ -14,12 +14,19 @@ The run folder holds `config.yaml` (resolved), `episodes.csv`, `updates.csv`, `e
 `tb/` (TensorBoard), `last.pt`, `best.pt`, `curves.png`, `final_eval.json`, `run.log`.
 `--resume DIR` continues from `DIR/last.pt` (bit-identical to an uninterrupted run when the
 replay was saved, `train.save_replay`; otherwise the replay refills first).
+
+Ctrl-C (SIGINT) finishes the current step and its updates, writes `last.pt` and the logs, and
+raises `TrainingInterrupted` (the command line prints how to resume and exits with 130); a
+second Ctrl-C interrupts at once.
 """
 
 from __future__ import annotations
 
 import math
+import signal
+import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +37,7 @@ from covermarl.algos.base import NonFiniteLossError, OffPolicyLearner
 from covermarl.buffers import Storage
 from covermarl.buffers.schema import transition_specs
 from covermarl.env.core import CoverageCore
+from covermarl.errors import CovermarlError
 from covermarl.evaluation.seeds import train_seeds
 from covermarl.io import write_json_atomic
 from covermarl.training.checkpoint import (
@@ -49,6 +57,36 @@ from covermarl.training.config import (
 from covermarl.training.logger import MetricsLogger, read_csv
 
 __all__ = ["NonFiniteLossError", "Trainer", "plot_training_curves", "train"]
+
+
+class TrainingInterrupted(CovermarlError):
+    """Ctrl-C stopped training between two steps; `last.pt` and the logs were written. The
+    message says how to resume."""
+
+    exit_status = 130
+
+
+def _sigint_requests_stop(flag: threading.Event) -> Callable[[], None]:
+    """Make the first SIGINT only set `flag` (the loop stops at the next step boundary); the
+    handler then steps aside so a second SIGINT raises KeyboardInterrupt. Returns the function
+    that restores the previous handler. Outside the main thread (where signals cannot be
+    caught) this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is None:  # installed outside Python: restore Python's default
+        previous = signal.default_int_handler
+
+    def handler(signum: int, frame: Any) -> None:
+        flag.set()
+        signal.signal(signal.SIGINT, previous)
+
+    signal.signal(signal.SIGINT, handler)
+
+    def restore() -> None:
+        signal.signal(signal.SIGINT, previous)
+
+    return restore
 
 
 def _evaluate(policy: Any, config: ExperimentConfig, episodes: int) -> dict[str, Any]:
@@ -293,8 +331,10 @@ class Trainer:
                    unit="ep", dynamic_ncols=True)  # fmt: skip
         t0, steps0, upd0 = time.perf_counter(), self.env_steps, self.learner.updates
         last_cov, last_ret = float("nan"), float("nan")
+        stop = threading.Event()
+        restore_sigint = _sigint_requests_stop(stop)
         try:
-            while self.episodes_done < target:
+            while self.episodes_done < target and not stop.is_set():
                 finished = self.collect(intrinsic_fn)
                 # updates
                 if self.replay_ready:
@@ -338,14 +378,26 @@ class Trainer:
                         self.save("last.pt")
                         while self.next_ckpt <= self.episodes_done:
                             self.next_ckpt += tc.checkpoint_every
+            interrupted = stop.is_set() and self.episodes_done < target
+            if interrupted:
+                self.save("last.pt")
         except NonFiniteLossError as err:
             self.log(f"stopped: {err}")
             raise
         finally:
+            restore_sigint()
             bar.close()
             logger.flush()
             logger.close()
         wall = time.perf_counter() - t0
+        if interrupted:
+            msg = (
+                f"interrupted at episode {self.episodes_done} ({self.learner.updates} updates); "
+                f"saved {self.run_dir / 'last.pt'} and the logs; resume with: covermarl train "
+                f"--resume {self.run_dir}"
+            )
+            self.log(msg)
+            raise TrainingInterrupted(msg)
         self.log(
             f"done: {self.episodes_done} episodes, {self.env_steps} transitions, "
             f"{self.learner.updates} updates in {wall:.1f} s "

@@ -85,7 +85,11 @@ def test_pettingzoo_action_dict_errors() -> None:
             ConfigError,
             "agent_starts\\[0\\]: expected 2 items, got 3",
         ),
-        ({"n_dynamic_obstacles": 1, "dynamic_starts": [[0, 10]]}, ConfigError, "outside the grid"),
+        (
+            {"n_dynamic_obstacles": 1, "dynamic_starts": [[0, 10]]},
+            ConfigError,
+            "outside the 10x10 grid",
+        ),
     ],
 )
 def test_bad_config(fields: dict, exc: type[Exception], message: str) -> None:

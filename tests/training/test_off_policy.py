@@ -159,8 +159,8 @@ def test_cli_train_with_overrides(tmp_path: Path, capsys: pytest.CaptureFixture[
     assert [int(r["episode"]) for r in rows] == list(range(1, 7))
     rc = main(["train", "--config", str(cfg_path), "--set", "algo.bogus=1", "--out",
                str(tmp_path / "x")])  # fmt: skip
-    assert rc == 1
-    assert "bogus" in capsys.readouterr().out
+    assert rc == 2  # a config error is a usage error: one line on stderr
+    assert "bogus" in capsys.readouterr().err
 
 
 def test_checkpoint_evaluates_greedy_and_sampled_from_the_cli(tmp_path: Path) -> None:

@@ -1,0 +1,294 @@
+"""`covermarl bench fuzz`: random configs x random steps, every env invariant checked.
+
+An independent checker (it reads only the public `World`, `Observation` and `StepResult`
+arrays, never the core's private caches) plays seeded random configurations for a time
+budget and checks after every step:
+
+- masks: NoOp always allowed; a move allowed iff the agent is alive and the target is inside
+  the grid and not a static obstacle;
+- positions: agents and dynamic obstacles inside the grid, on free cells, all distinct;
+  fixed `agent_starts` are where every episode starts;
+- visits: only on free cells, never decreasing within an episode, grown by exactly the
+  number of moves; `covered` = visited cells; coverage in [0, 1]; battery never grows;
+- rewards finite and equal to the sum of their terms; `t <= max_steps`;
+- masked actions under `invalid_action="noop"` do not move the agent;
+- batched == single: env i of the batch equals a single env seeded the same, step by step.
+
+`tests/env/test_fuzz.py` runs a few seconds of it in CI; the benchmark docs run it longer:
+`covermarl bench fuzz --seconds 600`. Exit status 1 when any violation was found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from covermarl.checks import positive_float, positive_int
+from covermarl.env.config import EnvConfig
+from covermarl.env.core import CoverageCore
+from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
+
+__all__ = ["FuzzReport", "check_observation", "fuzz", "random_config", "run_config"]
+
+
+@dataclass
+class FuzzReport:
+    """What a fuzz run did and found."""
+
+    configs: int = 0
+    """Random configurations played."""
+    env_steps: int = 0
+    """Env-steps checked (batch size x batched steps, singles not counted)."""
+    episodes_ended: int = 0
+    """Episode ends (auto-resets) seen."""
+    seconds: float = 0.0
+    """Wall-clock seconds of the run."""
+    violations: list[str] = field(default_factory=list)
+    """One line per broken invariant (config and step named); empty = none found."""
+    features: dict[str, int] = field(default_factory=dict)
+    """Configs per feature (pil, etr, battery, dynamic, fixed_starts, warehouse, noop)."""
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain dict (violations truncated to the first 20)."""
+        return {
+            "configs": self.configs,
+            "env_steps": self.env_steps,
+            "episodes_ended": self.episodes_ended,
+            "seconds": round(self.seconds, 3),
+            "violations": len(self.violations),
+            "first_violations": self.violations[:20],
+            "features": self.features,
+        }
+
+
+def random_config(rng: np.random.Generator) -> EnvConfig:
+    """A random valid config: small grids, every switch of `EnvConfig` exercised."""
+    h, w = int(rng.integers(2, 11)), int(rng.integers(2, 11))
+    n_static = int(rng.integers(0, h * w // 4 + 1))
+    free = h * w - n_static
+    k = int(rng.integers(1, min(5, free) + 1))
+    m = int(rng.integers(0, min(3, free - k) + 1))
+    starts = None
+    if rng.random() < 0.3:  # fixed starts on a generated map: the generator keeps them free
+        cells = rng.choice(h * w, size=k, replace=False)
+        starts = tuple((int(c) // w, int(c) % w) for c in cells)
+    return EnvConfig(
+        height=h,
+        width=w,
+        n_static_obstacles=n_static,
+        map_generator="warehouse" if rng.random() < 0.25 else "random",
+        n_agents=k,
+        agent_starts=starts,
+        n_dynamic_obstacles=m,
+        max_steps=int(rng.integers(1, 40)),
+        observation="pil" if rng.random() < 0.5 else "etr",
+        window=int(rng.choice([3, 5, 7])),
+        battery_capacity=None if rng.random() < 0.5 else float(rng.choice([0.3, 1.0, 3.0])),
+        idle_drain=float(rng.choice([0.0, 0.05])),
+        d_margin=int(rng.integers(0, 3)),
+        invalid_action="noop" if rng.random() < 0.3 else "raise",
+    )
+
+
+def legal_moves(world: World, e: int) -> np.ndarray:
+    """(k,5) bool: the moves the rules allow each agent of env e (the expected mask)."""
+    k = world.agent_pos.shape[1]
+    h, w = world.static.shape[1:]
+    out = np.zeros((k, 5), dtype=bool)
+    out[:, NOOP] = True
+    for i in range(k):
+        if not world.alive[e, i]:
+            continue
+        r, c = world.agent_pos[e, i]
+        for a in range(4):
+            rr, cc = r + ACTION_DELTAS[a][0], c + ACTION_DELTAS[a][1]
+            out[i, a] = 0 <= rr < h and 0 <= cc < w and not world.static[e, rr, cc]
+    return out
+
+
+def check_observation(cfg: EnvConfig, world: World, obs: Observation, where: str) -> list[str]:
+    """Invariants of a world and its observation -> violation lines (empty = all hold)."""
+    bad: list[str] = []
+    h, w = cfg.height, cfg.width
+    for e in range(world.agent_pos.shape[0]):
+        at = f"{where} env {e}"
+        mask = legal_moves(world, e)
+        if not np.array_equal(obs.mask[e], mask):
+            bad.append(f"{at}: mask {obs.mask[e].astype(int).tolist()} != legal moves")
+        agents = [tuple(p) for p in world.agent_pos[e].tolist()]
+        dyn = [tuple(p) for p in world.dyn_pos[e].tolist()]
+        if len(set(agents)) != len(agents) or len(set(dyn)) != len(dyn) or set(agents) & set(dyn):
+            bad.append(f"{at}: agents {agents} / obstacles {dyn} share a cell")
+        for r, c in agents + dyn:
+            if not (0 <= r < h and 0 <= c < w) or world.static[e, r, c]:
+                bad.append(f"{at}: {(r, c)} is outside the grid or on a static cell")
+        visited = world.visits[e] > 0
+        if (visited & world.static[e]).any():
+            bad.append(f"{at}: a static cell has visits")
+        if world.covered[e] != visited.sum() or world.free_cells[e] != (~world.static[e]).sum():
+            bad.append(f"{at}: covered/free counts disagree with the grids")
+        cov = world.covered[e] / world.free_cells[e]
+        if not 0.0 <= cov <= 1.0:
+            bad.append(f"{at}: coverage {cov} outside [0, 1]")
+        if not 0 <= world.t[e] <= cfg.max_steps:
+            bad.append(f"{at}: t = {world.t[e]} outside 0..{cfg.max_steps}")
+        if (world.battery[e] < 0).any():
+            bad.append(f"{at}: negative battery {world.battery[e].tolist()}")
+        if obs.first[e] and cfg.agent_starts is not None and agents != list(cfg.agent_starts):
+            bad.append(f"{at}: episode starts at {agents}, not at agent_starts")
+    if not (np.isfinite(obs.vector).all() and np.isfinite(obs.state_vector).all()):
+        bad.append(f"{where}: non-finite observation vector")
+    return bad
+
+
+def check_step(
+    cfg: EnvConfig,
+    before: World,
+    actions: np.ndarray,
+    result: StepResult,
+    after: World,
+    where: str,
+) -> list[str]:
+    """Invariants of one step (envs that did not end; ended ones already hold a new episode)."""
+    bad: list[str] = []
+    if not np.isfinite(result.reward_terms).all():
+        bad.append(f"{where}: non-finite reward terms")
+    if not np.allclose(result.reward, result.reward_terms.sum(-1), atol=1e-4):
+        bad.append(f"{where}: reward != sum of its terms")
+    for e in np.flatnonzero(~result.done):
+        at = f"{where} env {e}"
+        if (after.visits[e] < before.visits[e]).any():
+            bad.append(f"{at}: visits decreased")
+        moved = (after.agent_pos[e] != before.agent_pos[e]).any(-1)
+        if after.visits[e].sum() - before.visits[e].sum() != moved.sum():
+            bad.append(f"{at}: visits grew by {after.visits[e].sum() - before.visits[e].sum()}")
+        if (np.abs(after.agent_pos[e] - before.agent_pos[e]).sum(-1) > 1).any():
+            bad.append(f"{at}: an agent jumped more than one cell")
+        if (after.battery[e] > before.battery[e]).any():
+            bad.append(f"{at}: battery grew")
+        if after.t[e] != before.t[e] + 1:
+            bad.append(f"{at}: t went {before.t[e]} -> {after.t[e]}")
+        if after.covered[e] < before.covered[e]:
+            bad.append(f"{at}: coverage dropped")
+    return bad
+
+
+def _masked_or_random(
+    cfg: EnvConfig, mask: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """(E,k) actions: uniformly random allowed ones, or under `invalid_action="noop"`
+    any action (masked ones included) -> (actions, masked (E,k) bool)."""
+    if cfg.invalid_action == "noop" and rng.random() < 0.5:
+        actions = rng.integers(0, 5, size=mask.shape[:2])
+    else:
+        u = rng.random(mask.shape) + 1e-3
+        actions = (u * mask).argmax(-1)
+    masked = ~np.take_along_axis(mask, actions[..., None], -1)[..., 0]
+    return actions, masked
+
+
+def run_config(
+    cfg: EnvConfig, seed: int, steps: int, num_envs: int, report: FuzzReport, singles: bool
+) -> None:
+    """Play `steps` batched steps of `cfg` (E = num_envs) and add what was checked and found
+    to `report`; with `singles`, also replay each env as a single env and compare."""
+    name = f"config {report.configs} (seed {seed}: {cfg})"
+    rng = np.random.default_rng(seed)
+    core = CoverageCore(cfg, num_envs)
+    obs = core.reset(seed)
+    ones = [CoverageCore(cfg, 1) for _ in range(num_envs)] if singles else []
+    for i, one in enumerate(ones):
+        one.reset(seed + i)
+    found = check_observation(cfg, core.world, obs, f"{name} reset")
+    for t in range(steps):
+        before = core.world.copy()
+        actions, masked = _masked_or_random(cfg, obs.mask, rng)
+        result = core.step(actions)
+        obs = result.obs
+        where = f"{name} step {t}"
+        found += check_step(cfg, before, actions, result, core.world, where)
+        found += check_observation(cfg, core.world, obs, where)
+        stayed = (core.world.agent_pos == before.agent_pos).all(-1)
+        if (masked & ~stayed)[~result.done].any():
+            found.append(f"{where}: an agent moved on a masked action")
+        for i, one in enumerate(ones):
+            r1 = one.step(actions[i : i + 1])
+            same = np.array_equal(r1.reward, result.reward[i : i + 1]) and all(
+                np.array_equal(getattr(one.world, f)[0], getattr(core.world, f)[i])
+                for f in ("static", "agent_pos", "dyn_pos", "visits", "battery", "t")
+            )
+            if not same:
+                found.append(f"{where} env {i}: batched env differs from the single env")
+        report.env_steps += num_envs
+        report.episodes_ended += int(result.done_idx.size)
+        if len(found) > 20:
+            break
+    report.violations += found
+    report.configs += 1
+    for feature, on in (
+        ("pil", cfg.observation == "pil"),
+        ("etr", cfg.observation == "etr"),
+        ("battery", cfg.battery_capacity is not None),
+        ("dynamic", cfg.n_dynamic_obstacles > 0),
+        ("fixed_starts", cfg.agent_starts is not None),
+        ("warehouse", cfg.map_generator == "warehouse"),
+        ("noop", cfg.invalid_action == "noop"),
+    ):
+        report.features[feature] = report.features.get(feature, 0) + int(on)
+
+
+def fuzz(
+    seconds: float | None = None,
+    configs: int | None = None,
+    seed: int = 0,
+    steps: int = 60,
+    num_envs: int = 3,
+) -> FuzzReport:
+    """Play random configs until `seconds` have passed or `configs` were played (whichever
+    is given first; one must be) -> the report. Seeded: the same arguments play the same
+    configs and actions (a time budget only decides how many)."""
+    if seconds is None and configs is None:
+        raise ValueError("give seconds or configs")
+    rng = np.random.default_rng(seed)
+    report = FuzzReport()
+    t0 = time.perf_counter()
+    while True:
+        if configs is not None and report.configs >= configs:
+            break
+        if seconds is not None and time.perf_counter() - t0 >= seconds:
+            break
+        cfg = random_config(rng)
+        run_config(cfg, int(rng.integers(0, 2**31)), steps, num_envs, report, singles=True)
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `covermarl bench fuzz`."""
+    parser.add_argument("--seconds", type=positive_float, default=60.0, help="time budget")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the configs and actions")
+    parser.add_argument("--steps", type=positive_int, default=60, help="batched steps per config")
+    parser.add_argument("--num-envs", type=positive_int, default=3, help="E of each batched core")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    """`covermarl bench fuzz`: fuzz for `--seconds`; exit 1 if anything was violated."""
+    report = fuzz(seconds=args.seconds, seed=args.seed, steps=args.steps, num_envs=args.num_envs)
+    if args.json:
+        print(json.dumps(report.to_json()))
+    else:
+        print(
+            f"fuzz: {report.configs} configs, {report.env_steps:,} env-steps, "
+            f"{report.episodes_ended:,} episode ends in {report.seconds:.1f} s; "
+            f"{len(report.violations)} violations"
+        )
+        print("features (configs): " + ", ".join(f"{k} {v}" for k, v in report.features.items()))
+        for line in report.violations[:20]:
+            print("  " + line)
+    return 1 if report.violations else 0
