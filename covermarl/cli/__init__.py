@@ -105,4 +105,3 @@ def one_line(err: BaseException) -> str:
     """The error's message on one line (multi-line messages joined with ' | ')."""
     text = str(err).strip() or type(err).__name__
     return " | ".join(line.strip() for line in text.splitlines() if line.strip())
-

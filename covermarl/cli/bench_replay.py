@@ -6,8 +6,8 @@ import argparse
 import json
 import platform
 
-from covermarl.checks import positive_int
 from covermarl.buffers.bench import _cpu_count, bench_replay
+from covermarl.checks import positive_int
 
 __all__ = ["add_arguments", "run"]
 

@@ -37,7 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")
     src.add_argument("--preset", metavar="NAME", help="a preset of configs/, e.g. paper-10x10")
     parser.add_argument(
-        "--episodes", type=positive_int, default=100, help="held-out episodes (default: %(default)s)"
+        "--episodes",
+        type=positive_int,
+        default=100,
+        help="held-out episodes (default: %(default)s)",
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="base seed of the eval stream (default: %(default)s)"

@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.checks import check_device, device_name, output_dir, output_file, positive_int
 from covermarl.config_io import ConfigError, load_yaml, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.core import CoverageCore

@@ -40,7 +40,6 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.checks import output_dir, positive_int
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.errors import CovermarlError

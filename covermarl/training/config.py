@@ -25,9 +25,15 @@ from typing import Any, Literal
 from covermarl.algos import DEFAULT_LEARNER, algo_config_class
 from covermarl.algos.maddpg import MADDPGConfig
 from covermarl.buffers.config import ReplayConfig
-from covermarl.config_io import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
+from covermarl.config_io import (
+    ConfigError,
+    apply_overrides,
+    from_dict,
+    load_yaml,
+    to_dict,
+    validate,
+)
 from covermarl.config_io import check as _check
-from covermarl.config_io import validate
 from covermarl.env.config import EnvConfig
 from covermarl.exploration.curiosity import CuriosityConfig
 from covermarl.io import write_text_atomic

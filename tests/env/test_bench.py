@@ -32,11 +32,13 @@ def test_bench_env_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert out["repeats"] == 3
 
 
-def test_bench_env_rejects_zero_repeats() -> None:
+def test_bench_env_rejects_zero_repeats(capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser()
     bench.add_arguments(parser)
-    with pytest.raises(ValueError, match="--repeats must be >= 1"):
-        bench.run(parser.parse_args(["--repeats", "0"]))
+    with pytest.raises(SystemExit) as info:  # an argparse usage error, before any work
+        parser.parse_args(["--repeats", "0"])
+    assert info.value.code == 2
+    assert "argument --repeats: must be >= 1, got 0" in capsys.readouterr().err
 
 
 def test_random_allowed_actions_respect_the_mask() -> None:
