@@ -1,6 +1,6 @@
 """The coverage environment: config, batched core, PettingZoo adapter."""
 
-from covermarl.env.config import EnvConfig, load_env_preset
+from covermarl.env.config import EnvConfig, load_env_config, load_env_preset
 from covermarl.env.core import CoverageCore, EnvStateError, SeedError
 from covermarl.env.mapfiles import MapData, MapError, MapWarning, load_map, read_map
 from covermarl.env.types import (
@@ -28,6 +28,7 @@ __all__ = [
     "SeedError",
     "StepResult",
     "World",
+    "load_env_config",
     "load_env_preset",
     "load_map",
     "read_map",

@@ -226,3 +226,20 @@ def load_env_preset(name: str) -> EnvConfig:
     """The `env` section of preset `name` as an `EnvConfig`."""
     data = load_yaml(preset_path(name))
     return EnvConfig.from_dict(data.get("env", data))
+
+
+def load_env_config(source: str | Path, **overrides: Any) -> EnvConfig:
+    """An `EnvConfig` from a preset name (`configs/<name>.yaml`) or a YAML file path (its
+    `env` section, or the whole file), with `overrides` (EnvConfig fields) applied on top;
+    unknown keys raise `ConfigError`."""
+    path = Path(source)
+    if path.suffix in (".yaml", ".yml") or path.is_file():
+        if not path.is_file():
+            raise ConfigError(f"env config file {str(source)!r} does not exist")
+    else:
+        path = preset_path(str(source))
+    data = load_yaml(path)
+    section = data.get("env", data) if isinstance(data, dict) else data
+    if not isinstance(section, dict):
+        raise ConfigError(f"{path}: expected a mapping of EnvConfig fields, got {section!r}")
+    return EnvConfig.from_dict({**section, **overrides})

@@ -854,6 +854,33 @@ class CoverageCore:
             self._knowledge.maps[...] = state["knowledge"]
         self._sync_derived()
 
+    # ------------------------------------------------------------------ copies
+    # The canvas and its strided views (`_grid`, `_view`) share one buffer; pickle and a
+    # default deepcopy would turn each view into a separate array, so writes to the grid
+    # would no longer reach the windows. A copy is a fresh core loaded from `state_dict`.
+    def __getstate__(self) -> dict[str, Any]:
+        return {
+            "config": self.config,
+            "num_envs": self.num_envs,
+            "autoreset": self.autoreset,
+            "state": self.state_dict(),
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["config"], state["num_envs"], state["autoreset"])  # type: ignore[misc]
+        self.load_state_dict(state["state"])
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> CoverageCore:
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        new.__setstate__(self.__getstate__())  # state_dict is already a deep copy
+        return new
+
+    def __copy__(self) -> CoverageCore:
+        # a shallow copy would share the world with this core and corrupt both once either
+        # steps, so it is an independent copy too
+        return self.__deepcopy__({})
+
     def padded_canvas(self) -> np.ndarray:
         """(E, H+2p, W+2p, 3) uint8: each env's canvas cells with padding of its own (static
         obstacle), the layout the reference functions of `observations` take."""

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import Any
 
@@ -13,18 +14,21 @@ from pettingzoo import ParallelEnv
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore, EnvStateError, SeedError, is_int
-from covermarl.env.render import ansi_frame, rgb_frame
+from covermarl.env.render import HumanWindow, ansi_frame, rgb_frame
 from covermarl.env.types import N_ACTIONS, NOOP, REWARD_TERMS, Observation
 
 _RESET_OPTIONS = ("layout", "agent_starts")
-RENDER_MODES = ("rgb_array", "ansi")
+RENDER_MODES = ("human", "rgb_array", "ansi")
+INFO_KEYS = (*(f"reward_{n}" for n in REWARD_TERMS), "coverage", "battery")
+"""Keys of `infos[agent]`, all floats (flat: TorchRL and SB3 stack infos into arrays)."""
 
 
 class CoverageParallelEnv(ParallelEnv):
     """Multi-agent coverage path planning on a grid (paper sections 3 and 5.1).
 
     `CoverageParallelEnv(render_mode=None, **fields)` takes the `EnvConfig` field names
-    (unknown names raise `ConfigError`), or a ready `config=EnvConfig(...)`.
+    (unknown names raise `ConfigError`), or a ready `config=EnvConfig(...)`. `max_cycles`,
+    PettingZoo's name for the horizon, is accepted as `max_steps`.
 
     **Agents.** `agent_0 .. agent_{k-1}`. An agent whose battery runs empty is terminated and
     removed from `agents` after that step; it stays on its cell as an obstacle (the adapter
@@ -77,9 +81,10 @@ class CoverageParallelEnv(ParallelEnv):
     |           | move, else 0 |
 
     The reward is the sum of the four; every coefficient is an `EnvConfig` field (table in
-    `CoverageCore`). `infos[agent]` = `{"reward_terms": {"cover", "overlap", "energy",
-    "collision"}: float, "coverage": float, "battery": float}` (battery left, `inf` when
-    unlimited).
+    `CoverageCore`). `infos[agent]` is flat, every value a float (`INFO_KEYS`):
+    `reward_cover`, `reward_overlap`, `reward_energy`, `reward_collision` (the four terms of
+    this step's reward, 0 at reset), `coverage` (fraction of free cells covered) and
+    `battery` (left, `inf` when unlimited).
 
     **Dynamic obstacles** move first each step: a seeded random walk to a free neighbouring
     cell not held by an agent or another obstacle (or they stay).
@@ -96,7 +101,13 @@ class CoverageParallelEnv(ParallelEnv):
     constructor's config). Other option keys are ignored.
 
     **Render.** `render_mode="rgb_array"`: `(H*16, W*16, 3) uint8`; `"ansi"`: a string (see
-    `covermarl.env.render`).
+    `covermarl.env.render`); `"human"`: the rgb frame in a matplotlib window, redrawn at every
+    reset and step (`render()` returns None; without a display, i.e. on a non-interactive
+    matplotlib backend, nothing is drawn). `close()` closes the window.
+
+    **Copies.** `pickle`, `copy.deepcopy` and `copy.copy` give an independent env that plays
+    exactly like this one from that point (the core rebuilds its canvas views; an open window
+    is not copied).
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012  (PettingZoo reads a plain class attribute)
@@ -113,7 +124,9 @@ class CoverageParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode {render_mode!r} is not one of {list(RENDER_MODES)}")
         if config is not None and fields:
             raise ConfigError(f"give either config or fields, not both (fields: {sorted(fields)})")
+        fields = max_cycles_alias(fields)
         self.render_mode = render_mode
+        self._window: HumanWindow | None = None
         self.base_config = config if config is not None else EnvConfig.from_dict(fields)
         self.config = self.base_config
         self.core = CoverageCore(self.config, num_envs=1, autoreset=False)
@@ -181,6 +194,8 @@ class CoverageParallelEnv(ParallelEnv):
         self._obs = self.core.reset(seed)
         self.agents = list(self.possible_agents)
         zeros = np.zeros((1, self.config.n_agents, len(REWARD_TERMS)), dtype=np.float32)
+        if self.render_mode == "human":
+            self.render()
         return self._agent_obs(self.agents), self._infos(self.agents, zeros)
 
     def _check_shapes(self, config: EnvConfig) -> None:
@@ -232,6 +247,8 @@ class CoverageParallelEnv(ParallelEnv):
         self.agents = [ag for ag in live if not (terminations[ag] or truncations[ag])]
         if result.terminated[0] or trunc:
             self.agents = []
+        if self.render_mode == "human":
+            self.render()
         return obs, rewards, terminations, truncations, infos
 
     def _agent_obs(self, agents: list[str]) -> dict[str, dict[str, np.ndarray]]:
@@ -250,11 +267,10 @@ class CoverageParallelEnv(ParallelEnv):
         out = {}
         for ag in agents:
             i = self._index[ag]
-            out[ag] = {
-                "reward_terms": {n: float(terms[0, i, j]) for j, n in enumerate(REWARD_TERMS)},
-                "coverage": cov,
-                "battery": float(w.battery[0, i]),  # inf when unlimited
-            }
+            info = {f"reward_{n}": float(terms[0, i, j]) for j, n in enumerate(REWARD_TERMS)}
+            info["coverage"] = cov
+            info["battery"] = float(w.battery[0, i])  # inf when unlimited
+            out[ag] = info
         return out
 
     # ------------------------------------------------------------------ views
@@ -266,7 +282,8 @@ class CoverageParallelEnv(ParallelEnv):
         return np.concatenate([o.state_grid[0].ravel(), o.state_vector[0]]).astype(np.float32)
 
     def render(self) -> np.ndarray | str | None:
-        """A frame of the current state in `render_mode` (None, with a warning, without one)."""
+        """A frame of the current state in `render_mode` (None, with a warning, without one;
+        None in "human" mode, which draws it in a window)."""
         if self._obs is None:
             raise EnvStateError("render() called before reset()")
         if self.render_mode is None:
@@ -274,7 +291,48 @@ class CoverageParallelEnv(ParallelEnv):
             return None
         if self.render_mode == "ansi":
             return ansi_frame(self.core.world, 0)
-        return rgb_frame(self.core.world, 0)
+        frame = rgb_frame(self.core.world, 0)
+        if self.render_mode == "human":
+            if self._window is None:
+                self._window = HumanWindow(self.metadata["name"], self.metadata["render_fps"])
+            self._window.show(frame)
+            return None
+        return frame
 
     def close(self) -> None:
-        """Nothing to release (no windows, no files)."""
+        """Close the "human" window, if one is open (nothing else to release)."""
+        if self._window is not None:
+            self._window.close()
+            self._window = None
+
+    # ------------------------------------------------------------------ copies
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_window"] = None  # a window belongs to this process and this env
+        state["_obs"] = None  # always the core's last observation: relinked on load
+        state["_has_obs"] = self._obs is not None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        has_obs = state.pop("_has_obs")
+        self.__dict__.update(state)
+        self._obs = self.core.last_obs if has_obs else None
+
+    def __copy__(self) -> CoverageParallelEnv:
+        # a shallow copy would share the core and corrupt both envs once either steps
+        return copy.deepcopy(self)
+
+
+def max_cycles_alias(fields: dict[str, Any]) -> dict[str, Any]:
+    """`fields` with PettingZoo's `max_cycles` renamed to `max_steps` (both: must agree)."""
+    if "max_cycles" not in fields:
+        return fields
+    out = dict(fields)
+    cycles = out.pop("max_cycles")
+    if "max_steps" in out and out["max_steps"] != cycles:
+        raise ConfigError(
+            f"max_cycles={cycles!r} and max_steps={out['max_steps']!r} disagree "
+            "(max_cycles is PettingZoo's name for max_steps; give one)"
+        )
+    out["max_steps"] = cycles
+    return out

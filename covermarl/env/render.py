@@ -3,10 +3,14 @@
 `rgb_frame` colours: free cells white, shaded towards steel blue with their visit count
 V_tot (unvisited cells stay white); static obstacles grey; dynamic obstacles yellow squares;
 agents purple discs (a distinct shade per agent), drawn as squares once their battery is
-empty. `ansi_frame` uses one character per cell (see its docstring).
+empty. `ansi_frame` uses one character per cell (see its docstring). `HumanWindow` shows
+rgb frames in a matplotlib window (the only part that imports matplotlib, lazily).
 """
 
 from __future__ import annotations
+
+import warnings
+from typing import Any
 
 import numpy as np
 
@@ -88,3 +92,51 @@ def ansi_frame(world: World, env_index: int = 0) -> str:
     cov = float(world.covered[env_index] / world.free_cells[env_index])
     header = f"t={int(world.t[env_index])} coverage={100 * cov:.1f}%"
     return "\n".join([header, *("".join(row) for row in chars)])
+
+
+# matplotlib backends that cannot open a window (headless machines, file output)
+_NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
+
+
+class HumanWindow:
+    """A matplotlib window showing `rgb_frame`s (`render_mode="human"`). On a non-interactive
+    backend (no display: matplotlib falls back to Agg) it draws nothing, so headless runs
+    and CI do not fail; `drawing` says which case holds once the first frame came."""
+
+    def __init__(self, title: str, fps: float) -> None:
+        self.title, self.pause = title, 1.0 / fps
+        self.drawing: bool | None = None
+        self._fig: Any = None
+        self._image: Any = None
+
+    def show(self, frame: np.ndarray) -> None:
+        """Draw `frame` (H,W,3) uint8, replacing the previous one."""
+        import matplotlib.pyplot as plt  # lazily: only "human" mode needs pyplot
+
+        if self.drawing is None:
+            self.drawing = plt.get_backend().lower() not in _NON_INTERACTIVE
+        if not self.drawing:
+            return
+        if self._fig is None or not plt.fignum_exists(self._fig.number):
+            try:
+                self._fig, ax = plt.subplots(num=self.title)
+            except Exception as err:  # an interactive backend that finds no display
+                msg = f"render_mode='human' cannot open a window ({err}); not drawing"
+                warnings.warn(msg, stacklevel=3)
+                self.drawing = False
+                return
+            ax.set_axis_off()
+            self._image = ax.imshow(frame)
+            plt.show(block=False)
+        else:
+            self._image.set_data(frame)
+        self._fig.canvas.draw_idle()
+        plt.pause(self.pause)
+
+    def close(self) -> None:
+        """Close the window (if one was opened)."""
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._fig)
+            self._fig = None

@@ -1,17 +1,18 @@
-"""The PettingZoo face: API test kit, seeding over whole episodes, spaces, infos, render."""
+"""The PettingZoo face: seeding over whole episodes, spaces, infos, render, presets (the
+PettingZoo test kit is in test_pettingzoo_kit.py)."""
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
+import matplotlib
 import numpy as np
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import covermarl
-from covermarl.env import CoverageCore, EnvConfig
-from covermarl.env.pettingzoo import CoverageParallelEnv
+from covermarl.env import CoverageCore, EnvConfig, load_env_preset
+from covermarl.env.pettingzoo import INFO_KEYS, CoverageParallelEnv
+from covermarl.env.types import REWARD_TERMS
 
 CONFIGS: list[dict[str, Any]] = [
     {"height": 6, "width": 6, "n_static_obstacles": 4, "max_steps": 30},
@@ -51,20 +52,6 @@ def sample(env: CoverageParallelEnv, obs: dict, rng: np.random.Generator) -> dic
         allowed = np.flatnonzero(obs[a]["action_mask"])
         out[a] = int(rng.choice(allowed))
     return out
-
-
-@pytest.mark.parametrize("fields", CONFIGS)
-def test_parallel_api_test_kit(fields: dict[str, Any]) -> None:
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the kit warns about missing/extra keys
-        parallel_api_test(covermarl.parallel_env(**fields), num_cycles=60)
-
-
-def test_parallel_seed_test_kit() -> None:
-    # the kit samples unmasked actions, so masked ones are played as NoOp here
-    parallel_seed_test(
-        lambda: covermarl.parallel_env(**CONFIGS[2], invalid_action="noop"), num_cycles=50
-    )
 
 
 def play_episode(env: CoverageParallelEnv, seed: int) -> list[Any]:
@@ -121,11 +108,13 @@ def test_observation_layout_spaces_and_infos() -> None:
     assert env.state_space.contains(env.state())
     obs, rew, _, _, infos = env.step({a: 4 for a in env.agents})
     for a in env.possible_agents:
-        t = infos[a]["reward_terms"]
-        assert set(t) == {"cover", "overlap", "energy", "collision"}
-        assert t["energy"] == pytest.approx(-0.15)
-        assert rew[a] == pytest.approx(sum(t.values()))
-        assert infos[a]["coverage"] == pytest.approx(3 / 33)
+        info = infos[a]
+        assert list(info) == list(INFO_KEYS)  # flat, every value a float
+        assert all(type(v) is float for v in info.values())
+        assert info["reward_energy"] == pytest.approx(-0.15)
+        terms = [info[f"reward_{n}"] for n in REWARD_TERMS]
+        assert rew[a] == pytest.approx(sum(terms))
+        assert info["coverage"] == pytest.approx(3 / 33)
 
 
 def test_dead_agent_is_removed_then_the_episode_ends() -> None:
@@ -147,7 +136,7 @@ def test_dead_agent_is_removed_then_the_episode_ends() -> None:
     env.step({"agent_1": 2})
     assert env.core.world.agent_pos[0].tolist() == [[0, 2], [0, 3]]
     infos = env.step({"agent_1": 2})[4]
-    assert infos["agent_1"]["reward_terms"]["collision"] == -10
+    assert infos["agent_1"]["reward_collision"] == -10
     assert env.agents == []  # its battery ran out too
     with pytest.raises(covermarl.env.EnvStateError, match="ended"):
         env.step({})
@@ -193,4 +182,41 @@ def test_render_modes() -> None:
     assert isinstance(frame, str)
     assert frame.splitlines() == ["t=0 coverage=15.4%", "0.#..", ".....", "#X..1"]
     with pytest.raises(ValueError, match="render_mode"):
-        covermarl.parallel_env(render_mode="human")
+        covermarl.parallel_env(render_mode="rgb")
+
+
+def test_human_render_mode_is_offered_and_draws_nothing_headless() -> None:
+    env = covermarl.parallel_env(render_mode="human", **CONFIGS[3])
+    assert "human" in env.metadata["render_modes"]
+    env.reset(seed=0)  # draws (or, headless, skips) at every reset and step
+    assert env.render() is None
+    window = env._window
+    assert window is not None and window.drawing is (matplotlib.get_backend().lower() != "agg")
+    env.step({a: 4 for a in env.agents})
+    env.close()
+    assert env._window is None
+
+
+def test_max_cycles_is_max_steps() -> None:
+    env = covermarl.parallel_env(max_cycles=7)
+    assert env.config.max_steps == 7
+    assert covermarl.parallel_env(max_cycles=7, max_steps=7).config.max_steps == 7
+    with pytest.raises(covermarl.config_io.ConfigError, match="max_cycles"):
+        covermarl.parallel_env(max_cycles=7, max_steps=8)
+
+
+def test_presets_and_config_files_with_overrides(tmp_path: Any) -> None:
+    env = covermarl.parallel_env("paper-10x10", window=5, max_cycles=30)
+    base = load_env_preset("paper-10x10")
+    assert env.config == base.replace(window=5, max_steps=30)
+    path = tmp_path / "mine.yaml"
+    path.write_text("env:\n  height: 7\n  width: 6\n  n_static_obstacles: 3\n")
+    env = covermarl.parallel_env(path, n_agents=2, render_mode="ansi")
+    assert (env.config.height, env.config.width, env.config.n_agents) == (7, 6, 2)
+    assert env.render_mode == "ansi"
+    with pytest.raises(covermarl.config_io.ConfigError, match="unknown preset 'nope'"):
+        covermarl.parallel_env("nope")
+    with pytest.raises(covermarl.config_io.ConfigError, match="does not exist"):
+        covermarl.parallel_env(tmp_path / "missing.yaml")
+    with pytest.raises(covermarl.config_io.ConfigError, match="unknown key"):
+        covermarl.parallel_env("paper-10x10", windw=5)
