@@ -30,8 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         required=True,
         metavar="P",
-        help="planner name (random, greedy, frontier, darp) or checkpoint path; repeat to "
-        "compare several policies on the same episodes",
+        help="planner name (random, greedy, frontier, darp), checkpoint path or sb3:MODEL.zip; "
+        "repeat to compare several policies on the same episodes",
     )
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", metavar="FILE", help="YAML with an `env` section")

@@ -1,8 +1,9 @@
 """Turn a `--policy` spec (planner name or checkpoint path) into a `Policy`.
 
-Planner names go to `covermarl.planners.make_planner`; anything else must be an existing
-checkpoint file or run folder, loaded by `covermarl.training.checkpoint.load_policy`. Both
-are imported lazily, so evaluating a planner never loads torch.
+Planner names go to `covermarl.planners.make_planner`; `sb3:PATH.zip` is a saved SB3
+MaskablePPO model (`covermarl.wrappers.sb3.SB3Policy`, extra `sb3`); anything else must be an
+existing checkpoint file or run folder, loaded by `covermarl.training.checkpoint.load_policy`.
+All are imported lazily, so evaluating a planner never loads torch.
 """
 
 from __future__ import annotations
@@ -54,8 +55,8 @@ def check_compatible(trained: EnvConfig, target: EnvConfig, where: str = "checkp
 def resolve_policy(
     spec: str, env_config: EnvConfig, seed: int = 0, device: str = "cpu", sample: bool = False
 ) -> Policy:
-    """A planner by name (seeded with `seed`) or a checkpoint path as a policy: greedy
-    (masked argmax) by default, sampling its masked softmax with `sample=True`.
+    """A planner by name (seeded with `seed`), `sb3:PATH.zip` or a checkpoint path as a
+    policy: greedy (masked argmax) by default, sampling its masked softmax with `sample=True`.
 
     Raises `PolicySpecError` when `spec` is neither a planner nor an existing path or the
     checkpoint cannot be loaded, and `IncompatiblePolicyError` when the checkpoint's env
@@ -66,6 +67,8 @@ def resolve_policy(
         planners = importlib.import_module("covermarl.planners")
         policy: Policy = planners.make_planner(spec, env_config, seed)
         return policy
+    if spec.startswith(SB3_PREFIX):
+        return resolve_sb3_policy(spec, env_config, seed, device, sample)
     path = Path(spec)
     if not path.exists():
         raise PolicySpecError(
@@ -80,3 +83,33 @@ def resolve_policy(
         raise PolicySpecError(f"cannot load checkpoint {spec}: {err}") from err
     check_compatible(trained, env_config, where=f"checkpoint {spec}")
     return policy
+
+
+SB3_PREFIX = "sb3:"
+"""Policy specs `sb3:PATH.zip` name a saved SB3 model."""
+
+
+def resolve_sb3_policy(
+    spec: str, env_config: EnvConfig, seed: int, device: str, sample: bool
+) -> Policy:
+    """`sb3:PATH.zip` as a `covermarl.wrappers.sb3.SB3Policy` (PolicySpecError when the file
+    is missing, unreadable or the sb3 extra is not installed; IncompatiblePolicyError when its
+    observation size does not fit `env_config`)."""
+    path = Path(spec.removeprefix(SB3_PREFIX))
+    if not path.is_file():
+        raise PolicySpecError(f"policy {spec!r}: no SB3 model file {str(path)!r}")
+    try:
+        sb3 = importlib.import_module("covermarl.wrappers.sb3")
+    except ImportError as err:  # MissingExtraError names the extra
+        raise PolicySpecError(f"policy {spec!r}: {err}") from err
+    try:
+        policy = sb3.SB3Policy(path, seed=seed, sample=sample, device=device)
+    except (ValueError, KeyError, OSError, RuntimeError) as err:
+        raise PolicySpecError(f"cannot load SB3 model {spec}: {err}") from err
+    problem = policy.check_fits(env_config)
+    if problem is not None:
+        raise IncompatiblePolicyError(
+            f"SB3 model {spec} does not fit the evaluation env: {problem}"
+        )
+    result: Policy = policy
+    return result

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.config_io import ConfigError, load_yaml, to_dict
+from covermarl.config_io import ConfigError, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
+from covermarl.env.config import load_env_config as load_config_file
 from covermarl.env.core import CoverageCore
 from covermarl.errors import CovermarlError
 from covermarl.evaluation import metrics as M
@@ -311,11 +312,9 @@ def load_env_config(config: str | None, preset: str | None) -> EnvConfig:
         return load_env_preset(preset)
     if config is None:
         raise ConfigError("give --config FILE or --preset NAME")
-    data = load_yaml(config)
-    section = data.get("env", data)
-    if not isinstance(section, dict):
-        raise ConfigError(f"{config}: the env section must be a mapping")
-    return EnvConfig.from_dict(section)
+    if not Path(config).is_file():
+        raise ConfigError(f"env config file {config!r} does not exist")
+    return load_config_file(config)
 
 
 def layout_configs(spec: str | Path, base: EnvConfig) -> list[tuple[str, EnvConfig]]:
