@@ -117,6 +117,8 @@ def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = Fal
                 self.update_s = time.perf_counter() - self._update_start
 
         def _on_step(self) -> bool:
+            if self._update_start is None:  # never stop before the first update
+                return True
             return time.perf_counter() + self.update_s < self.deadline
 
     model = MaskablePPO(

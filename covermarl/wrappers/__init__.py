@@ -4,9 +4,10 @@ naming the extra to install):
 
 | module | adapter | extra |
 | --- | --- | --- |
-| `covermarl.wrappers.sb3` | `CoverageVecEnv`: an SB3 `VecEnv`, one sub-env per agent | `sb3` |
-| `covermarl.wrappers.torchrl` | `torchrl_env`: TorchRL `PettingZooWrapper` | `torchrl` |
-| `covermarl.wrappers.rllib` | `register_rllib_env`: an RLlib `MultiAgentEnv` | `rllib` |
+| `covermarl.wrappers.sb3` | `CoverageVecEnv`: an SB3 `VecEnv`, one sub-env per agent; | `sb3` |
+| | `SB3Policy`: a saved MaskablePPO model as a covermarl `Policy` | |
+| `covermarl.wrappers.torchrl_env` | `torchrl_env`: TorchRL's `PettingZooWrapper` | `torchrl` |
+| `covermarl.wrappers.rllib_env` | `CoverageMultiAgentEnv`, `register_rllib_env` | `rllib` |
 
 Examples: docs/integrations.md.
 """

@@ -7,18 +7,24 @@ from pathlib import Path
 
 import pytest
 
-from covermarl.config_io import ConfigError, configs_dir, load_yaml
+from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
+from covermarl.env.config import load_env_preset
 from covermarl.training.config import (
     ExperimentConfig,
     MADDPGConfig,
     ReplayConfig,
     load_experiment_config,
 )
+from covermarl.training.peer_sb3 import load_peer_config
 
 # configs/maps/ holds map files (tests/env/test_mapfiles.py reads them) and configs/layouts/
-# lists of them (tests/cli/test_evaluate_layouts.py), not configs
+# lists of them (tests/cli/test_evaluate_layouts.py), not configs; configs/peers/ holds
+# `PeerConfig`s (tested below)
+PEERS = configs_dir() / "peers"
 ALL_YAML = sorted(
-    p for p in configs_dir().rglob("*.yaml") if p.parent.name not in ("maps", "layouts")
+    p
+    for p in configs_dir().rglob("*.yaml")
+    if p.parent.name not in ("maps", "layouts") and PEERS not in p.parents
 )
 PAPER = configs_dir() / "paper"
 
@@ -125,3 +131,25 @@ def test_overrides_and_validation() -> None:
         load_experiment_config(
             None, ["model.actor=cnn_lstm", "replay.capacity=64", "train.num_envs=8"]
         )
+
+
+@pytest.mark.parametrize("path", sorted(PEERS.glob("*.yaml")), ids=lambda p: p.stem)
+def test_peer_configs_load_with_their_env_presets(path: Path) -> None:
+    cfg = load_peer_config(path)
+    data = load_yaml(path)
+    assert set(data) == {"env", "ppo"}
+    resolved = to_dict(cfg)
+    for section, values in data.items():
+        for key, value in values.items():
+            assert resolved[section][key] == value, (section, key)
+    assert cfg.ppo.net_arch == (256, 256) and cfg.ppo.budget_s == 900.0
+    preset = "paper-10x10" if cfg.env.height == 10 else "paper-20x20"
+    fields = {"window": cfg.env.window}
+    assert cfg.env == load_env_preset(preset).replace(**fields)
+
+
+def test_peer_config_unknown_keys_raise(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("env: {}\nppo:\n  learning_rate: 0.1\n")
+    with pytest.raises(ConfigError, match="learning_rate"):
+        load_peer_config(bad)

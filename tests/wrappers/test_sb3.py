@@ -1,0 +1,176 @@
+"""The SB3 VecEnv over the batched core, MaskablePPO through it, `sb3:` policies, the peer
+trainer. Skipped without the `sb3` extra (installed by `dev`, so CI runs them)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import pickle
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("stable_baselines3", reason="needs the sb3 extra: pip install '.[sb3]'")
+pytest.importorskip("sb3_contrib", reason="needs the sb3 extra: pip install '.[sb3]'")
+
+from sb3_contrib import MaskablePPO
+from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
+from stable_baselines3.common.vec_env import VecNormalize
+
+from covermarl.env import EnvConfig
+from covermarl.env.pettingzoo import CoverageParallelEnv
+from covermarl.evaluation.evaluate import evaluate_policy
+from covermarl.training.peer_sb3 import (
+    MaskablePPOPeer,
+    PeerConfig,
+    train_maskable_ppo,
+)
+from covermarl.cli.policies import (
+    IncompatiblePolicyError,
+    PolicySpecError,
+    resolve_policy,
+)
+from covermarl.wrappers.sb3 import CoverageVecEnv, SB3Policy
+
+SMALL = EnvConfig(
+    height=5, width=5, n_static_obstacles=3, n_agents=2, n_dynamic_obstacles=1, max_steps=12
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+def masked_random(vec: CoverageVecEnv, rng: np.random.Generator) -> np.ndarray:
+    masks = vec.action_masks()
+    return (rng.random(masks.shape) * masks).argmax(-1)
+
+
+def test_sub_envs_are_agents_and_match_the_pettingzoo_env() -> None:
+    vec = CoverageVecEnv(SMALL, num_envs=3)
+    assert vec.num_envs == 6 and vec.action_space.n == 5
+    vec.seed(40)
+    obs = vec.reset()
+    assert obs.shape == (6, *vec.observation_space.shape) and obs.dtype == np.float32
+    # sub-env e*k + i is agent i of env e, which was seeded 40 + e
+    for e in range(3):
+        pz, _ = CoverageParallelEnv(config=SMALL).reset(seed=40 + e)
+        for i in range(2):
+            assert np.array_equal(obs[2 * e + i], pz[f"agent_{i}"]["observation"])
+            assert np.array_equal(vec.action_masks()[2 * e + i], pz[f"agent_{i}"]["action_mask"])
+    assert vec.reset_infos[0].keys() == {
+        "reward_cover",
+        "reward_overlap",
+        "reward_energy",
+        "reward_collision",
+        "coverage",
+        "battery",
+    }
+
+
+def test_episode_ends_keep_the_final_infos_and_terminal_observation() -> None:
+    vec = CoverageVecEnv(SMALL, num_envs=2)
+    vec.seed(0)
+    vec.reset()
+    rng = np.random.default_rng(0)
+    returns = np.zeros(4)
+    t = 0
+    while t < 12:
+        t += 1
+        actions = masked_random(vec, rng)
+        obs, rewards, dones, infos = vec.step(actions)
+        returns += rewards
+        for j in range(4):
+            terms = [infos[j][f"reward_{n}"] for n in ("cover", "overlap", "energy", "collision")]
+            assert rewards[j] == pytest.approx(sum(terms), abs=1e-5)
+        if dones.any():
+            break
+    assert dones.all() and t <= 12  # both envs end together at the horizon at the latest
+    for j, info in enumerate(infos):
+        assert info["episode"]["l"] == t
+        assert info["episode"]["r"] == pytest.approx(returns[j], abs=1e-4)
+        assert info["TimeLimit.truncated"] == (t == 12 and info["coverage"] < 1.0)
+        final = info["terminal_observation"]
+        assert final.shape == obs[j].shape
+        # the next episode started: the returned obs is its first, the final one differs
+        assert not np.array_equal(final, obs[j])
+    # the finished episode's coverage, not the new episode's
+    assert infos[0]["coverage"] > 2 / 22
+
+
+def test_attributes_methods_seeding_and_pickle() -> None:
+    vec = CoverageVecEnv(SMALL, num_envs=2)
+    assert vec.has_attr("action_masks") and is_masking_supported(vec)
+    assert not vec.has_attr("no_such_thing")
+    assert vec.get_attr("agent", indices=[0, 3]) == ["agent_0", "agent_1"]
+    vec.set_attr("tag", 5, indices=1)
+    assert vec.get_attr("tag", indices=1) == [5]
+    assert vec.env_is_wrapped(VecNormalize) == [False] * 4
+    vec.seed(7)
+    vec.reset()
+    masks = get_action_masks(vec)
+    assert masks.shape == (4, 5) and np.array_equal(masks, vec.action_masks())
+    assert np.array_equal(np.stack(vec.env_method("action_masks", indices=[2])), masks[2:3])
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        vec.step(masked_random(vec, rng))
+    for make in (lambda v: pickle.loads(pickle.dumps(v)), copy.deepcopy):
+        twin = make(vec)
+        a, b = np.random.default_rng(2), np.random.default_rng(2)
+        for _ in range(20):
+            out1, out2 = vec.step(masked_random(vec, a)), twin.step(masked_random(twin, b))
+            for x, y in zip(out1[:3], out2[:3], strict=True):
+                assert np.array_equal(x, y)
+    with pytest.raises(ValueError, match="masked action"):
+        vec.step(np.full(4, 0) if not vec.action_masks()[:, 0].all() else np.full(4, 9))
+
+
+def test_maskable_ppo_trains_a_few_hundred_steps_and_evaluates(tmp_path: Path) -> None:
+    vec = VecNormalize(CoverageVecEnv(SMALL, num_envs=2))
+    model = MaskablePPO(
+        "MlpPolicy",
+        vec,
+        n_steps=64,
+        batch_size=64,
+        n_epochs=1,
+        seed=0,
+        device="cpu",
+        policy_kwargs={"net_arch": [32]},
+    )
+    model.learn(total_timesteps=512)  # 2 rollouts x 64 steps x 4 sub-envs
+    assert model.num_timesteps == 512 and len(model.ep_info_buffer) > 0
+    path = tmp_path / "m.zip"
+    model.save(path)
+    policy = resolve_policy(f"sb3:{path}", SMALL, seed=0)
+    assert isinstance(policy, SB3Policy)
+    a = evaluate_policy(policy, SMALL, 4, seed=0, progress=False)
+    b = evaluate_policy(
+        resolve_policy(f"sb3:{path}", SMALL, seed=0), SMALL, 4, seed=0, progress=False
+    )
+    assert a["episodes"] == b["episodes"]  # greedy: same maps, same actions
+    sampled = resolve_policy(f"sb3:{path}", SMALL, seed=0, sample=True)
+    assert sampled.name.endswith(":sampled")
+    evaluate_policy(sampled, SMALL, 2, seed=0, progress=False)  # masked actions would raise
+    with pytest.raises(IncompatiblePolicyError, match="observation size"):
+        resolve_policy(f"sb3:{path}", SMALL.replace(window=7), seed=0)
+    with pytest.raises(PolicySpecError, match="no SB3 model file"):
+        resolve_policy(f"sb3:{tmp_path / 'missing.zip'}", SMALL)
+
+
+def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -> None:
+    env = EnvConfig(height=4, width=4, n_static_obstacles=0, n_agents=1, max_steps=10)
+    peer = MaskablePPOPeer(net_arch=(16,), num_envs=1, budget_s=0.5, eval_episodes=2)
+    summary = train_maskable_ppo(PeerConfig(env=env, ppo=peer), tmp_path)
+    # one rollout (SB3's default n_steps 2048) and its update, then the budget stops it
+    assert 2048 <= summary["agent_steps"] <= 2049
+    assert (tmp_path / "model.zip").is_file() and (tmp_path / "model.vecnormalize.pkl").is_file()
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == summary
+    for mode in ("greedy", "sampled"):
+        assert 0.0 < summary["eval"][mode]["coverage_pct"] <= 100.0
+    # the saved model evaluates through the `sb3:` spec with its normalisation
+    policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
+    assert isinstance(policy, SB3Policy) and policy._norm is not None

@@ -1,0 +1,103 @@
+"""The TorchRL env: TorchRL's spec check, then a few hundred frames of TorchRL's own PPO
+pieces (collector, masked categorical actor, ClipPPOLoss with GAE). Skipped without the
+`torchrl` extra (installed by `dev`, so CI runs them)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+pytest.importorskip("torchrl", reason="needs the torchrl extra: pip install '.[torchrl]'")
+pytest.importorskip("tensordict", reason="needs the torchrl extra: pip install '.[torchrl]'")
+
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl import collectors
+from torchrl.envs.utils import check_env_specs
+from torchrl.modules import MaskedCategorical, ProbabilisticActor
+from torchrl.objectives import ClipPPOLoss, ValueEstimators
+
+from covermarl.wrappers.torchrl_env import torchrl_env
+
+FIELDS = {"height": 5, "width": 5, "n_static_obstacles": 3, "n_agents": 2, "max_steps": 20}
+OBS = ("agent", "observation", "observation")
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+def test_specs_infos_and_masks() -> None:
+    env = torchrl_env(**FIELDS, seed=0)
+    check_env_specs(env, seed=0)
+    td = env.reset()
+    assert td[OBS].shape == (2, 3 * 5 * 5 + 4)
+    assert td["agent", "action_mask"].dtype == torch.bool
+    info = td["agent", "info"]
+    assert set(info.keys()) == {
+        "reward_cover",
+        "reward_overlap",
+        "reward_energy",
+        "reward_collision",
+        "coverage",
+        "battery",
+    }
+    rollout = env.rollout(25, break_when_any_done=False)  # random actions inside the masks
+    assert rollout["next", "agent", "reward"].shape == (25, 2, 1)
+
+
+def test_torchrl_ppo_runs_a_few_hundred_frames() -> None:
+    torch.manual_seed(0)
+    env = torchrl_env(**FIELDS, seed=0)
+    dim = env.observation_spec[OBS].shape[-1]
+    logits = TensorDictModule(
+        nn.Sequential(nn.Linear(dim, 32), nn.Tanh(), nn.Linear(32, 5)),
+        in_keys=[OBS],
+        out_keys=[("agent", "logits")],
+    )
+    actor = ProbabilisticActor(
+        logits,
+        in_keys={"logits": ("agent", "logits"), "mask": ("agent", "action_mask")},
+        out_keys=[("agent", "action")],
+        distribution_class=MaskedCategorical,
+        return_log_prob=True,
+        log_prob_key=("agent", "sample_log_prob"),
+        spec=env.full_action_spec["agent", "action"],
+    )
+    critic = TensorDictModule(
+        nn.Sequential(nn.Linear(dim, 32), nn.Tanh(), nn.Linear(32, 1)),
+        in_keys=[OBS],
+        out_keys=[("agent", "state_value")],
+    )
+    loss = ClipPPOLoss(actor, critic)
+    loss.set_keys(
+        reward=("agent", "reward"),
+        action=("agent", "action"),
+        sample_log_prob=("agent", "sample_log_prob"),
+        value=("agent", "state_value"),
+        done=("agent", "done"),
+        terminated=("agent", "terminated"),
+    )
+    loss.make_value_estimator(ValueEstimators.GAE, gamma=0.99, lmbda=0.95)
+    optim = torch.optim.Adam(loss.parameters(), lr=3e-4)
+    # `Collector` in torchrl >= 0.11, `SyncDataCollector` before
+    make = getattr(collectors, "Collector", None) or collectors.SyncDataCollector
+    collector = make(env, actor, frames_per_batch=100, total_frames=300)
+    frames = 0
+    for batch in collector:
+        with torch.no_grad():
+            loss.value_estimator(batch, params=loss.critic_network_params)
+        out = loss(batch)
+        total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+        assert torch.isfinite(total)
+        optim.zero_grad()
+        total.backward()
+        optim.step()
+        # every action the actor took was allowed
+        taken = batch["agent", "action"]
+        mask = batch["agent", "action_mask"]
+        assert mask.gather(-1, taken.unsqueeze(-1)).all()
+        frames += batch.numel()
+    collector.shutdown()
+    assert frames == 300
