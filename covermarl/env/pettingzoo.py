@@ -291,13 +291,13 @@ class CoverageParallelEnv(ParallelEnv):
             return None
         if self.render_mode == "ansi":
             return ansi_frame(self.core.world, 0)
-        frame = rgb_frame(self.core.world, 0)
         if self.render_mode == "human":
             if self._window is None:
                 self._window = HumanWindow(self.metadata["name"], self.metadata["render_fps"])
-            self._window.show(frame)
+            if self._window.drawing is not False:  # headless: no frame to make
+                self._window.show(rgb_frame(self.core.world, 0))
             return None
-        return frame
+        return rgb_frame(self.core.world, 0)
 
     def close(self) -> None:
         """Close the "human" window, if one is open (nothing else to release)."""
