@@ -177,7 +177,7 @@ class CoverageVecEnv(VecEnv):
 
     def _infos(self, result: StepResult | None) -> list[dict[str, Any]]:
         """Per sub-env: the flat reward terms of this step (0 at reset), the env's coverage
-        (of the finished episode where one ended) and the agent's battery."""
+        and the agent's battery (both of the finished episode where one ended)."""
         e, k = self.core.num_envs, self.n_agents
         if result is None:
             terms = np.zeros((e * k, len(REWARD_TERMS)))
@@ -186,8 +186,14 @@ class CoverageVecEnv(VecEnv):
         else:
             terms = result.reward_terms.reshape(e * k, -1).astype(np.float64)
             coverage = result.coverage
-            # the finished episode's battery is not kept by the core; the new one's is shown
-            battery = self.core.world.battery.reshape(-1)
+            battery = self.core.world.battery.reshape(-1).copy()
+            cap = self.config.battery_capacity
+            if result.done_idx.size and cap is not None:
+                # a finished env's world already holds its next episode: the battery left
+                # at the end is in the final state vector (fraction, float32)
+                frac = result.final_obs.state_vector[:, 2:].reshape(-1, k, 3)[..., 2]
+                rows = (result.done_idx[:, None] * k + np.arange(k)).reshape(-1)
+                battery[rows] = frac.reshape(-1).astype(np.float64) * cap
         out = []
         for j in range(e * k):
             info = dict(zip(_REWARD_KEYS, terms[j].tolist(), strict=True))

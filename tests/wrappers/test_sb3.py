@@ -174,3 +174,21 @@ def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -
     # the saved model evaluates through the `sb3:` spec with its normalisation
     policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
     assert isinstance(policy, SB3Policy) and policy._norm is not None
+
+
+def test_final_infos_hold_the_finished_episodes_battery() -> None:
+    config = SMALL.replace(battery_capacity=2.0, idle_drain=0.05)
+    vec = CoverageVecEnv(config, num_envs=2)
+    vec.seed(1)
+    vec.reset()
+    noop = np.full(4, 4)
+    for _ in range(11):
+        _, _, dones, infos = vec.step(noop)
+        assert not dones.any()
+    _, _, dones, infos = vec.step(noop)  # step 12: truncated, the next episode starts
+    assert dones.all()
+    for info in infos:
+        assert info["TimeLimit.truncated"]
+        assert info["battery"] == pytest.approx(2.0 - 12 * 0.05, abs=1e-5)
+    _, _, _, infos = vec.step(noop)
+    assert all(info["battery"] == pytest.approx(2.0 - 0.05) for info in infos)
