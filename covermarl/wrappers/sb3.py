@@ -14,13 +14,15 @@ shared policy (parameter sharing, the usual SB3 recipe for PettingZoo) acts for 
 - dones: every agent of env e is done when env e's episode ends; env e then starts its next
   episode in the same step (the core's autoreset). That step's infos keep the finished
   episode's numbers: `terminal_observation` (the last observation), `TimeLimit.truncated`,
-  the flat reward terms and `coverage` of the last step, and `episode` = {"r": the agent's
-  return, "l": length, "t": seconds since the VecEnv was made} as SB3's Monitor writes it.
+  the flat reward terms, `coverage` and `battery` of the last step, and `episode` =
+  {"r": the agent's return, "l": length, "t": seconds since the VecEnv was made} as SB3's
+  Monitor writes it.
 - seeding: `seed(s)` (what `PPO(seed=s)` calls), then `reset()` seeds env e with
   `seed_fn(s)[e]`, by default `s + e`; `reset()` without a seed continues each env's episode
   sequence (fresh entropy the first time).
 
-Picklable (the core rebuilds its views), so `SubprocVecEnv` / `VecNormalize.save` work.
+`pickle` / `copy.deepcopy` give an independent VecEnv that plays on exactly like this one
+(the core rebuilds its canvas views).
 """
 
 from __future__ import annotations
