@@ -20,7 +20,7 @@ LAYERS: list[set[str]] = [
     {"config_io", "io", "errors", "checks"},
     {"env"},
     {"policy"},
-    {"planners", "models", "buffers", "exploration", "viz"},
+    {"planners", "models", "buffers", "exploration", "viz", "wrappers"},
     {"algos"},
     {"evaluation"},
     {"training"},

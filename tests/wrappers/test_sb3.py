@@ -1,10 +1,9 @@
-"""The SB3 VecEnv over the batched core, MaskablePPO through it, `sb3:` policies, the peer
-trainer. Skipped without the `sb3` extra (installed by `dev`, so CI runs them)."""
+"""The SB3 VecEnv over the batched core, MaskablePPO through it, `sb3:` policies.
+Skipped without the `sb3` extra (installed by `dev`, so CI runs them)."""
 
 from __future__ import annotations
 
 import copy
-import json
 import pickle
 from pathlib import Path
 
@@ -19,19 +18,14 @@ from sb3_contrib import MaskablePPO
 from sb3_contrib.common.maskable.utils import get_action_masks, is_masking_supported
 from stable_baselines3.common.vec_env import VecNormalize
 
-from covermarl.env import EnvConfig
-from covermarl.env.pettingzoo import CoverageParallelEnv
-from covermarl.evaluation.evaluate import evaluate_policy
-from covermarl.training.peer_sb3 import (
-    MaskablePPOPeer,
-    PeerConfig,
-    train_maskable_ppo,
-)
 from covermarl.cli.policies import (
     IncompatiblePolicyError,
     PolicySpecError,
     resolve_policy,
 )
+from covermarl.env import EnvConfig
+from covermarl.env.pettingzoo import CoverageParallelEnv
+from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.wrappers.sb3 import CoverageVecEnv, SB3Policy
 
 SMALL = EnvConfig(
@@ -158,22 +152,6 @@ def test_maskable_ppo_trains_a_few_hundred_steps_and_evaluates(tmp_path: Path) -
         resolve_policy(f"sb3:{path}", SMALL.replace(window=7), seed=0)
     with pytest.raises(PolicySpecError, match="no SB3 model file"):
         resolve_policy(f"sb3:{tmp_path / 'missing.zip'}", SMALL)
-
-
-def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -> None:
-    env = EnvConfig(height=4, width=4, n_static_obstacles=0, n_agents=1, max_steps=10)
-    peer = MaskablePPOPeer(net_arch=(16,), num_envs=1, budget_s=0.5, eval_episodes=2)
-    summary = train_maskable_ppo(PeerConfig(env=env, ppo=peer), tmp_path)
-    # one rollout (SB3's default n_steps 2048) and its update, then the budget stops it
-    assert 2048 <= summary["agent_steps"] <= 2049
-    assert (tmp_path / "model.zip").is_file() and (tmp_path / "model.vecnormalize.pkl").is_file()
-    on_disk = json.loads((tmp_path / "summary.json").read_text())
-    assert on_disk == summary
-    for mode in ("greedy", "sampled"):
-        assert 0.0 < summary["eval"][mode]["coverage_pct"] <= 100.0
-    # the saved model evaluates through the `sb3:` spec with its normalisation
-    policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
-    assert isinstance(policy, SB3Policy) and policy._norm is not None
 
 
 def test_final_infos_hold_the_finished_episodes_battery() -> None:

@@ -1,0 +1,34 @@
+"""The MaskablePPO peer trainer: budget, saved model, summary. Skipped without the `sb3`
+extra (installed by `dev`, so CI runs it)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+pytest.importorskip("sb3_contrib", reason="needs the sb3 extra: pip install '.[sb3]'")
+
+from covermarl.cli.policies import resolve_policy
+from covermarl.env import EnvConfig
+from covermarl.training.peer_sb3 import MaskablePPOPeer, PeerConfig, train_maskable_ppo
+from covermarl.wrappers.sb3 import SB3Policy
+
+
+def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    env = EnvConfig(height=4, width=4, n_static_obstacles=0, n_agents=1, max_steps=10)
+    peer = MaskablePPOPeer(net_arch=(16,), num_envs=1, budget_s=0.5, eval_episodes=2)
+    summary = train_maskable_ppo(PeerConfig(env=env, ppo=peer), tmp_path)
+    # one rollout (SB3's default n_steps 2048) and its update, then the budget stops it
+    assert 2048 <= summary["agent_steps"] <= 2049
+    assert (tmp_path / "model.zip").is_file() and (tmp_path / "model.vecnormalize.pkl").is_file()
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk == summary
+    for mode in ("greedy", "sampled"):
+        assert 0.0 < summary["eval"][mode]["coverage_pct"] <= 100.0
+    # the saved model evaluates through the `sb3:` spec with its normalisation
+    policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
+    assert isinstance(policy, SB3Policy) and policy._norm is not None
