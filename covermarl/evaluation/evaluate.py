@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.config_io import ConfigError, to_dict
+from covermarl.config_io import ConfigError, load_yaml, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.config import load_env_config as load_config_file
 from covermarl.env.core import CoverageCore

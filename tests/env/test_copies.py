@@ -25,7 +25,7 @@ COPIES: dict[str, Callable[[Any], Any]] = {
 @st.composite
 def env_configs(draw: st.DrawFn) -> EnvConfig:
     """Small random configs over every feature that has derived arrays (windows, walks,
-    batteries, both observation kinds)."""
+    batteries, both observation kinds, per-agent visit maps, coverage maps)."""
     h, w = draw(st.integers(4, 8)), draw(st.integers(4, 8))
     return EnvConfig(
         height=h,
@@ -37,6 +37,8 @@ def env_configs(draw: st.DrawFn) -> EnvConfig:
         window=draw(st.sampled_from([3, 5, 7, 9])),
         battery_capacity=draw(st.sampled_from([None, 1.0, 3.0])),
         max_steps=draw(st.integers(5, 25)),
+        comm_range=draw(st.sampled_from([None, 0, 2])),
+        coverage_map=draw(st.sampled_from([0, 3, 5])),
     )
 
 
