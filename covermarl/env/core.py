@@ -2,6 +2,10 @@
 
 Step is a fixed pipeline of named functions over arrays with a batch dimension E:
 move_dynamic_obstacles -> resolve_agent_moves -> update_visits -> rewards -> observe.
+`CoverageCore.step` reads it top to bottom. The stages with fast paths of their own are
+mixins in their own modules, working on the core's state: `walk.py` (the obstacle walk),
+`moves.py` (agent moves and the failure rule), `views.py` (observations). Visits, battery,
+proximity and rewards stay here.
 
 Speed notes (each a pure re-expression of the rules; tests/env/test_reference.py checks them
 against a literal one-env reading, tests/env/test_invariants.py against recomputations).
@@ -40,13 +44,15 @@ from covermarl.env import rng as hrng
 from covermarl.env.comm import CoverageMapper, TeamKnowledge
 from covermarl.env.config import EnvConfig
 from covermarl.env.maps import generate_static, sample_starts
+from covermarl.env.moves import PAIRWISE_MAX_AGENTS, AgentMoves
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
+from covermarl.env.views import ObservationViews
+from covermarl.env.walk import ObstacleWalk, dynamic_choices
 from covermarl.errors import CovermarlError
 
+__all__ = ["CoverageCore", "EnvStateError", "SeedError", "check_seeds", "dynamic_choices", "is_int"]
+
 _BATTERY_EPS = 1e-9
-# up to this many agents the shared-target check compares agent pairs (a scratch-array
-# scatter is cheaper beyond; see `CoverageCore._clash_rows`)
-_PAIRWISE_MAX_AGENTS = 6
 
 
 def _copy(value: Any) -> Any:
@@ -88,15 +94,7 @@ def check_seeds(seed: Any, n: int) -> list[int]:
     )
 
 
-def dynamic_choices(keys: np.ndarray, t: np.ndarray, n_obstacles: int) -> np.ndarray:
-    """(E,m) int in 0..4: each obstacle's random-walk choice at step t (4 = stay), a hash of
-    the episode's obstacle key, t and the obstacle index (see `covermarl.env.rng`)."""
-    j = np.arange(n_obstacles, dtype=np.uint64)
-    u = hrng.hash_u64(keys[:, None], t[:, None], j[None, :])
-    return (u % np.uint64(5)).astype(np.int64)
-
-
-class CoverageCore:
+class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
     """E multi-agent coverage environments stepped at once (paper sections 3 and 5.1).
 
     **Grid.** H x W cells, static obstacles (`#`), one connected free region. k agents and m
@@ -222,7 +220,7 @@ class CoverageCore:
         # slots for the shared-target check: E*H*W plain cells + one private slot per agent;
         # the scratch array over them is only used by larger teams (small ints: cache)
         id_type = np.int8 if k < 128 else np.int64
-        scratch_size = e * h * w + e * k if k > _PAIRWISE_MAX_AGENTS else 0
+        scratch_size = e * h * w + e * k if k > PAIRWISE_MAX_AGENTS else 0
         self._scratch = np.zeros(scratch_size, dtype=id_type)
         self._own_slot = e * h * w + np.arange(e * k, dtype=np.int64).reshape(e, k)
         self._slot_ids = np.broadcast_to(np.arange(k, dtype=id_type), (e, k)).copy()
@@ -508,158 +506,6 @@ class CoverageCore:
         return a if all_running else np.where(running[:, None], a, NOOP)
 
     # --- pipeline stages (each mutates only the state it names) -----------------------
-    def move_dynamic_obstacles(self, running: np.ndarray, all_running: bool = True) -> None:
-        """Stage 1: dynamic obstacles take their seeded random-walk step, in index order."""
-        w = self.world
-        m = w.dyn_pos.shape[1]
-        if m == 0:
-            return
-        choice = self._walk.reshape(-1)[self._walk_cur]  # (E,m) in 0..4, 4 = stay
-        old = self._dyn_byte  # (E,m)
-        new = old + np.take(self._delta_byte, choice)
-        cf = self._canvas.reshape(-1)  # flat canvas: cell c, channel ch at 3c + ch
-        # no static obstacle and no agent there (agents do not move during this stage)
-        ok = (cf[new + (O.STATIC - O.OCC)] == 0) & (cf[new] != O.AGENT)
-        if not all_running:
-            ok &= running[:, None]
-        # In index order, obstacle j needs its target off every obstacle as it stands then:
-        # the earlier ones where they went, itself and the later ones where they were (so
-        # staying, new == old, never counts as a move). m^2 comparisons, no canvas writes.
-        now = old.copy()  # (E,m) cells as the walk proceeds
-        for j in range(m):
-            okj, nj = ok[:, j], new[:, j]  # views: `ok` ends as the moves that happen
-            for i in range(m):
-                okj &= nj != now[:, i]
-            now[:, j] = np.where(okj, nj, now[:, j])
-        cf[old] = 0
-        cf[now] = O.DYNAMIC  # after the clears: a vacated cell may be re-entered
-        old[...] = now
-        plain_step = np.take(self._delta_plain, choice)
-        plain_step *= ok
-        self._dyn_plain += plain_step
-        w.dyn_pos[...] = np.take(self._cell_rc, self._dyn_plain - self._plain_base_m, axis=0)
-
-    def _set_walk_cursor(self, sel: slice | np.ndarray) -> None:
-        """Point the envs `sel` at their walk-table entries of step t (<= max_steps)."""
-        t = np.minimum(self.world.t[sel], self.config.max_steps)[:, None]
-        self._walk_cur[sel] = self._walk_at[sel] + t * self._walk_at.size
-
-    def _walk_table(self, keys: np.ndarray) -> np.ndarray:
-        """`dynamic_choices(keys, t, m)` for t = 0..max_steps, with the counter hashes looked
-        up (the same numbers, two mixing rounds instead of four): keys (D,) -> (D, (T+1)*m)
-        int8, entry t*m + j. Hashed in blocks of envs whose temporaries stay small: fresh
-        megabytes would cost more in page faults than the hashing."""
-        m, steps = len(self._obstacle_hash), len(self._step_hash)
-        out = np.empty((len(keys), steps * m), dtype=np.int8)
-        per = max(1, 8192 // (steps * m))  # envs per block
-        pattern = np.tile(self._obstacle_hash, per * steps)
-        five = np.uint64(5)
-        for b0 in range(0, len(keys), per):
-            kb = keys[b0 : b0 + per]
-            h = hrng.splitmix64(kb[:, None] ^ self._step_hash[None, :])  # (B,T+1)
-            u = np.repeat(h.reshape(-1), m)  # (B*(T+1)*m,)
-            u ^= pattern[: u.size]
-            u = hrng.splitmix64(u)
-            u -= u // five * five  # u % 5: NumPy divides by a scalar fast, not mods
-            out[b0 : b0 + per] = u.reshape(len(kb), -1)
-        return out
-
-    def resolve_agent_moves(
-        self, actions: np.ndarray, attempted: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Stage 2: simultaneous moves. Returns moved (E,k) and collided (E,k)."""
-        w = self.world
-        cf = self._canvas.reshape(-1)
-        pos = self._agent_byte  # (E,k)
-        # targets of attempted moves are inside the grid (mask); others "target" their cell
-        tgt = pos + np.take(self._delta_byte, actions)
-        occ = cf[tgt]
-        fail = attempted & (occ == O.DYNAMIC)
-        # Cheap pre-check: without a target on an agent's cell and without two attempted
-        # agents sharing a target, nothing but dynamic obstacles can make a move fail.
-        plain_tgt = self._agent_plain + np.take(self._delta_plain, actions)
-        slots = np.where(attempted, plain_tgt, self._own_slot)  # the others: a private slot
-        rows = self._clash_rows(attempted & (occ == O.AGENT), slots)
-        if rows.size:
-            fail[rows] = self._resolve_conflicts(tgt[rows], pos[rows], attempted[rows], fail[rows])
-        moved = attempted & ~fail
-        collided = attempted & fail
-        # whole-array writes (an agent that stays is cleared and written back): fewer calls
-        # than gathering the movers first
-        new = np.where(moved, tgt, pos)
-        cf[pos] = 0
-        cf[new] = O.AGENT
-        pos[...] = new
-        self._agent_plain[...] = np.where(moved, plain_tgt, self._agent_plain)
-        w.agent_pos[...] = np.take(self._cell_rc, self._agent_plain - self._plain_base_k, axis=0)
-        return moved, collided
-
-    def _clash_rows(self, on_agent: np.ndarray, slots: np.ndarray) -> np.ndarray:
-        """Envs (D,) where an attempted agent targets an agent's cell (on_agent (E,k)) or two
-        share a target (equal slots (E,k); agents that stay hold private slots)."""
-        k = self.n_agents
-        if k <= _PAIRWISE_MAX_AGENTS:
-            # k(k-1)/2 column compares beat scattering into a (E*H*W) scratch array, whose
-            # cache lines are cold at every step
-            flag = on_agent[:, 0].copy()
-            for i in range(1, k):
-                flag |= on_agent[:, i]
-            for i in range(k):
-                for j in range(i + 1, k):
-                    flag |= slots[:, i] == slots[:, j]
-            return np.flatnonzero(flag)
-        # every slot gets its agent's index; reading back another index means sharing
-        self._scratch[slots] = self._slot_ids
-        shared = self._scratch[slots] != self._slot_ids
-        clash = np.flatnonzero(on_agent | shared)  # flat (E*k) agents
-        flag = np.zeros(self.num_envs, dtype=bool)
-        flag[clash // k] = True
-        return np.flatnonzero(flag)
-
-    def _resolve_conflicts(
-        self, tgt: np.ndarray, pos: np.ndarray, attempted: np.ndarray, fail: np.ndarray
-    ) -> np.ndarray:
-        """The iterated failure rule on the D envs that may clash: tgt, pos (D,k) cells,
-        attempted, fail (D,k) bool (dynamic-obstacle failures) -> fail (D,k)."""
-        tgt = np.where(attempted, tgt, pos)
-        into = tgt[:, :, None] == pos[:, None, :]  # (D,k,k): i targets j's cell
-        same = (tgt[:, :, None] == tgt[:, None, :]) & self._lower  # j < i share a target
-        swap_pair = into & np.swapaxes(into, 1, 2)
-        if self.n_agents <= 8:  # rows of the (k,k) relations as bit sets: cheap "any j"
-            return self._fail_loop_bits(into, same | swap_pair, attempted, fail)
-        for _ in range(self.n_agents + 1):
-            still = attempted & ~fail
-            stays = ~still
-            hit_stayer = (into & stays[:, None, :]).any(-1)
-            contested = (same & still[:, None, :]).any(-1)
-            swap = (swap_pair & still[:, None, :]).any(-1)
-            new_fail = still & (hit_stayer | contested | swap)
-            if not new_fail.any():
-                break
-            fail |= new_fail
-        return fail
-
-    def _fail_loop_bits(
-        self, into: np.ndarray, blocks: np.ndarray, attempted: np.ndarray, fail: np.ndarray
-    ) -> np.ndarray:
-        """`_resolve_conflicts`'s loop with each row of the (D,k,k) relations packed into
-        one byte (bit j = agent j), so "any j with ..." is one AND (k <= 8). blocks = same
-        | swap_pair: both fail i when j still moves."""
-
-        def bits(x: np.ndarray) -> np.ndarray:
-            return np.packbits(x, axis=-1, bitorder="little")[..., 0]
-
-        into_b, blocks_b = bits(into), bits(blocks)  # (D,k) uint8
-        for _ in range(self.n_agents + 1):
-            still = attempted & ~fail
-            still_b = bits(still)[:, None]  # (D,1); ~still_b = the agents that stay
-            hit = (into_b & ~still_b) | (blocks_b & still_b)
-            new_fail = still & (hit != 0)
-            if not new_fail.any():
-                break
-            fail |= new_fail
-        return fail
-
     def update_visits(self, moved: np.ndarray) -> np.ndarray:
         """Stage 3: V_tot += 1 on entered cells. Returns the entered cell's V_tot after the
         visit (E,k) int32, 0 where the agent did not move (the `visit` of
@@ -728,97 +574,6 @@ class CoverageCore:
             near |= cf[at + delta] == O.DYNAMIC
         return near & active
 
-    # ------------------------------------------------------------------ observe
-    def observe(self, rows: np.ndarray | None = None) -> Observation:
-        """Stage 6: observations of the current state (see `Observation`), of all envs or
-        of the envs indexed by `rows`."""
-        w, cfg = self.world, self.config
-        sel = slice(None) if rows is None else rows
-        n_env, k = self._agent_byte[sel].shape
-        etr = self._windows(sel)  # (E,k,3,z,z)
-        if self._knowledge is not None:  # each agent's own visit map (communication range)
-            etr[:, :, O.VISITS] = self._knowledge.windows(sel, w.agent_pos[sel], self.window)
-        plain = self._agent_plain[sel]
-        base = self._plain_base_k if rows is None else self._plain_base_k[rows]
-        pos_c = self._pos_lut[plain - base]  # (E,k) complex64 = (row, col)/(H-1, W-1)
-        cov = (w.covered[sel] / w.free_cells[sel]).astype(np.float32)
-        if cfg.battery_capacity is None:
-            batt = self._ones[:n_env]  # only read below
-        else:
-            batt = (w.battery[sel] / cfg.battery_capacity).astype(np.float32)
-        if cfg.observation == "pil":
-            grid, vector = O.pil_codes(etr), pos_c.view(np.float32).reshape(n_env, k, 2)
-        else:
-            grid = etr
-            vector = np.empty((n_env, k, 4), dtype=np.float32)
-            vector.view(np.complex64)[..., 0] = pos_c
-            vector[..., 2] = np.repeat(cov, k).reshape(n_env, k)  # faster than broadcasting
-            vector[..., 3] = batt
-        state_vector = np.empty((n_env, 2 + 3 * k), dtype=np.float32)
-        state_vector[:, 0] = cov
-        state_vector[:, 1] = w.t[sel] / cfg.max_steps  # cast to float32 on assignment
-        per_agent = state_vector[:, 2:].reshape(n_env, k, 3)
-        per_agent[..., :2].view(np.complex64)[..., 0] = pos_c  # (row, col) as one 8-byte item
-        per_agent[..., 2] = batt
-        # `take` copies whole 5-byte rows of the table (fancy indexing goes byte by byte)
-        mask = np.take(self._mask_lut, self._move_code[plain], axis=0)  # (E,k,5)
-        if cfg.battery_capacity is not None:
-            mask &= w.alive[sel][..., None]
-            mask[..., NOOP] = True
-        return Observation(
-            grid=grid,
-            vector=vector,
-            mask=mask,
-            state_grid=self._state_grid(rows),
-            state_vector=state_vector,
-            first=self._first[sel].copy(),
-            coverage_map=self._coverage_map(sel, n_env, k),
-        )
-
-    def _coverage_map(self, sel: slice | np.ndarray, n_env: int, k: int) -> np.ndarray:
-        """(E,k,2,G,G) float32 `Observation.coverage_map` of the envs `sel` ((E,k,2,0,0)
-        when off)."""
-        if self._mapper is None:
-            return np.zeros((n_env, k, 2, 0, 0), dtype=np.float32)
-        pos = self.world.agent_pos[sel]
-        rows = np.broadcast_to(np.arange(n_env)[:, None], (n_env, k))
-        if self._knowledge is None:
-            cov = self._mapper.crop(self._covered_blocks[sel], rows, pos)
-        else:
-            counts = self._knowledge.counts[sel]
-            flat = counts.reshape(n_env * k, *counts.shape[2:])
-            cov = self._mapper.crop(flat, rows * k + np.arange(k), pos)
-        out = np.empty((n_env, k, 2, *cov.shape[2:]), dtype=np.float32)
-        out[:, :, 0] = cov
-        out[:, :, 1] = self._mapper.crop(self._free_blocks[sel], rows, pos)
-        return out
-
-    def _windows(self, sel: slice | np.ndarray) -> np.ndarray:
-        """(E,k,3,z,z) ETR windows of the envs `sel`: one gather from the strided view of
-        the canvas (a window starts p rows and p cells before the agent's cell, p = z // 2)."""
-        return self._view[self._agent_byte[sel] - self._window_shift]
-
-    def _state_grid(self, rows: np.ndarray | None) -> np.ndarray:
-        """(E,5,H,W) uint8 global state (of all envs or of `rows`): a copy of the kept grid,
-        whose agent and obstacle channels stay zero, with agents and obstacles written in."""
-        if rows is None:
-            out = self._state.copy()
-            agents = self._agent_plain + self._state_shift_agents
-            dyn = self._dyn_plain + self._state_shift_dyn
-            ids = self._agent_ids
-        else:
-            out = self._state[rows]
-            # row r of `out` starts at r*5*H*W; plain indices of env e start at e*H*W
-            n = len(rows)
-            shift = self._state_shift[:n] + self._plain_base[:n] - self._plain_base[rows]
-            agents = self._agent_plain[rows] + shift
-            dyn = self._dyn_plain[rows] + shift + self._hw
-            ids = self._agent_ids[: len(rows)]
-        flat = out.reshape(-1)
-        flat[agents] = ids
-        flat[dyn] = 1
-        return out
-
     # ------------------------------------------------------------------ checkpoints
     # (older checkpoints also hold "_move_ok" and "_canvas"; both are derived, so ignored)
     _SNAPSHOT = ("_env_keys", "_episode", "_dyn_keys", "_seeded", "_first")
@@ -880,16 +635,6 @@ class CoverageCore:
         # a shallow copy would share the world with this core and corrupt both once either
         # steps, so it is an independent copy too
         return self.__deepcopy__({})
-
-    def padded_canvas(self) -> np.ndarray:
-        """(E, H+2p, W+2p, 3) uint8: each env's canvas cells with padding of its own (static
-        obstacle), the layout the reference functions of `observations` take."""
-        e, h, w = self._grid.shape[:3]
-        p = self.pad
-        out = np.zeros((e, h + 2 * p, w + 2 * p, 3), dtype=np.uint8)
-        out[..., O.STATIC] = 1
-        out[:, p : p + h, p : p + w] = self._grid
-        return out
 
     @property
     def last_obs(self) -> Observation:

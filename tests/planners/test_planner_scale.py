@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from covermarl.env import CoverageCore, EnvConfig
 from covermarl.planners import darp_plan, make_planner
-from covermarl.planners._grid import (
+from covermarl.planners._distances import (
     UNREACHABLE,
     Distances,
     _match_dense,
