@@ -12,6 +12,9 @@ from covermarl.config_io import ConfigError, configs_dir, from_dict, load_yaml, 
 MapGenerator = Literal["random", "warehouse"]
 ObservationKind = Literal["pil", "etr"]
 InvalidAction = Literal["raise", "noop"]
+ExtraReward = Literal["team_cover"]
+"""Names of the extra reward terms (`covermarl.env.rewards.EXTRA_REWARDS`, which is checked to
+hold exactly these at import)."""
 
 # documented range of each numeric field (`covermarl.config_io.validate`); the types, the
 # `Literal` choices and finiteness (no NaN / inf) are checked for every field
@@ -36,6 +39,7 @@ _BOUNDS = {
     "d_margin": ">= 0",
     "cell_size_m": "> 0",
     "comm_range": ">= 0",
+    "extra_reward_coefs": ">= 0",
 }
 
 
@@ -115,9 +119,22 @@ class EnvConfig:
     coverage_map: int = 0
     """Side G (odd, >= 3) of an egocentric downsampled map of the whole grid in
     `Observation.coverage_map` (E,k,2,G,G): covered and free fraction of each block; 0 = off."""
+    extra_rewards: tuple[ExtraReward, ...] = ()
+    """Reward terms beyond the paper's four, by name (`covermarl.env.rewards.EXTRA_REWARDS`),
+    each added to the reward and appended to `StepResult.reward_terms` in this order; () = the
+    paper's reward. `team_cover`: every active agent gets the team's newly covered cells."""
+    extra_reward_coefs: tuple[float, ...] = ()
+    """Coefficient (>= 0) of each `extra_rewards` term, same length and order."""
 
     def __post_init__(self) -> None:
         validate(self, "env", _BOUNDS)
+        if len(self.extra_reward_coefs) != len(self.extra_rewards):
+            raise ConfigError(
+                f"env.extra_reward_coefs has {len(self.extra_reward_coefs)} values for "
+                f"{len(self.extra_rewards)} extra_rewards {list(self.extra_rewards)}"
+            )
+        if len(set(self.extra_rewards)) != len(self.extra_rewards):
+            raise ConfigError(f"env.extra_rewards names a term twice: {list(self.extra_rewards)}")
         if self.map_file is not None and self.layout is None:
             self._read_map_file()
         elif self.cell_size_m is not None and self.map_file is None:

@@ -24,7 +24,8 @@ every operand full-shape and contiguous (constants are pre-tiled to (E,k)):
   window crop is one gather from a strided view of the canvas, masks one byte per cell
   through a 32-row table;
 - the four reward terms and their sum are two lookups in a table over step outcomes, built
-  from the pure functions of `covermarl.env.rewards`;
+  from the pure functions of `covermarl.env.rewards`; extra terms (off by default) are
+  computed after the lookup from a `rewards.StepContext`;
 - a reset of every env at once (equal-length episodes) rebuilds the arrays in place: fresh
   megabytes cost page faults.
 """
@@ -124,7 +125,15 @@ class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
        |           | obstacle in the window is within d_margin (Manhattan) after the |
        |           | move; else 0 |
 
-       Agents whose battery was already empty get 0 on every term. Total = sum of terms.
+       Extra terms, switched on by `EnvConfig.extra_rewards` (each times its coefficient in
+       `extra_reward_coefs`), follow in that order (`rewards.EXTRA_REWARDS`):
+
+       | term | value |
+       | --- | --- |
+       | team_cover | + the number of cells the whole team newly covered this step |
+
+       Agents whose battery was already empty get 0 on every term. Total = sum of terms;
+       `StepResult.reward_terms` is (E,k,4+n) with names `reward_terms` (an attribute).
     5. battery: a move attempt drains lambda1 * d, a NoOp `idle_drain`; at zero the agent
        is terminated and stays in its cell as an obstacle.
     6. `observe`: windows, masks, global state (see `Observation`).
@@ -237,6 +246,8 @@ class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
         # every reward term per step outcome (`rewards.outcome_code`); a cell gains at most
         # one visit per step, so V_tot <= max_steps before a step
         self._terms_lut, self._reward_lut = R.outcome_table(config.max_steps + 1, config)
+        self.reward_terms = R.reward_term_names(config)  # last axis of StepResult.reward_terms
+        self._extra_rewards = bool(config.extra_rewards)
         self._visits_u8 = np.minimum(np.arange(config.max_steps + 2), 255).astype(np.uint8)
         # drain per energy state (inactive, NoOp, move) when there is no battery to update
         self._drain_lut = np.array([0.0, config.idle_drain, config.lambda1 * 1.0], np.float32)
@@ -402,6 +413,7 @@ class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
         self.move_dynamic_obstacles(running, all_running)
         attempted = active & (actions != NOOP)
         moved, collided = self.resolve_agent_moves(actions, attempted)
+        covered_before = w.covered.copy() if self._extra_rewards else w.covered
         visit = self.update_visits(moved)
         if self._knowledge is not None:
             self._knowledge.visit(moved, w.agent_pos)
@@ -419,6 +431,27 @@ class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
         code = R.outcome_code(visit, energy_state, contact)  # (E,k)
         terms = np.take(self._terms_lut, code, axis=0)  # (E,k,4) in REWARD_TERMS order
         reward = np.take(self._reward_lut, code)  # (E,k), the terms summed left to right
+        if self._extra_rewards:  # terms beyond the paper's four: pure functions of the step
+            ctx = R.StepContext(
+                config=cfg,
+                active=active,
+                attempted=attempted,
+                moved=moved,
+                collided=collided,
+                near=near,
+                visit=visit,
+                agent_pos=w.agent_pos,
+                dyn_pos=w.dyn_pos,
+                visits=w.visits,
+                static=w.static,
+                covered_before=covered_before,
+                covered=w.covered,
+                free_cells=w.free_cells,
+            )
+            extra = R.extra_rewards(ctx)  # (E,k,n), coefficients applied
+            terms = np.concatenate([terms, extra], axis=-1)  # (E,k,4+n)
+            for j in range(extra.shape[-1]):  # added left to right after the table's total
+                reward += extra[..., j]
         finished = w.covered == w.free_cells
         if cfg.battery_capacity is not None:  # without a battery nobody ever drops out
             finished |= ~w.alive.any(-1)

@@ -15,11 +15,21 @@ from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore, EnvStateError, SeedError, is_int
 from covermarl.env.render import HumanWindow, ansi_frame, rgb_frame
+from covermarl.env.rewards import reward_term_names
 from covermarl.env.types import N_ACTIONS, NOOP, REWARD_TERMS, Observation
 
 _RESET_OPTIONS = ("layout", "agent_starts")
 RENDER_MODES = ("human", "rgb_array", "ansi")
 INFO_KEYS = (*(f"reward_{n}" for n in REWARD_TERMS), "coverage", "battery")
+"""Keys of `infos[agent]` with the paper's reward; each `EnvConfig.extra_rewards` term adds
+`reward_<name>` after `reward_collision` (`info_keys`)."""
+
+
+def info_keys(config: EnvConfig) -> tuple[str, ...]:
+    """Keys of `infos[agent]` for this config, in order."""
+    return (*(f"reward_{n}" for n in reward_term_names(config)), "coverage", "battery")
+
+
 """Keys of `infos[agent]`, all floats (flat: TorchRL and SB3 stack infos into arrays)."""
 
 
@@ -83,7 +93,8 @@ class CoverageParallelEnv(ParallelEnv):
     The reward is the sum of the four; every coefficient is an `EnvConfig` field (table in
     `CoverageCore`). `infos[agent]` is flat, every value a float (`INFO_KEYS`):
     `reward_cover`, `reward_overlap`, `reward_energy`, `reward_collision` (the four terms of
-    this step's reward, 0 at reset), `coverage` (fraction of free cells covered) and
+    this step's reward, 0 at reset; then `reward_<name>` per `EnvConfig.extra_rewards` term,
+    `info_keys(config)`), `coverage` (fraction of free cells covered) and
     `battery` (left, `inf` when unlimited).
 
     **Dynamic obstacles** move first each step: a seeded random walk to a free neighbouring
@@ -193,7 +204,7 @@ class CoverageParallelEnv(ParallelEnv):
             self.config = config
         self._obs = self.core.reset(seed)
         self.agents = list(self.possible_agents)
-        zeros = np.zeros((1, self.config.n_agents, len(REWARD_TERMS)), dtype=np.float32)
+        zeros = np.zeros((1, self.config.n_agents, len(self.core.reward_terms)), dtype=np.float32)
         if self.render_mode == "human":
             self.render()
         return self._agent_obs(self.agents), self._infos(self.agents, zeros)
@@ -267,7 +278,8 @@ class CoverageParallelEnv(ParallelEnv):
         out = {}
         for ag in agents:
             i = self._index[ag]
-            info = {f"reward_{n}": float(terms[0, i, j]) for j, n in enumerate(REWARD_TERMS)}
+            names = self.core.reward_terms
+            info = {f"reward_{n}": float(terms[0, i, j]) for j, n in enumerate(names)}
             info["coverage"] = cov
             info["battery"] = float(w.battery[0, i])  # inf when unlimited
             out[ag] = info

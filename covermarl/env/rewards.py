@@ -3,14 +3,21 @@
 Each term maps what happened this step to an (E, k) float32 array; none reads or writes env
 state. `V_prev` is V_tot of the entered cell read *before* this step's visits are added.
 `outcome_table` evaluates all four on every possible outcome of an agent's step; the core
-reads its rewards from that table.
+reads its rewards from that table. Terms beyond the paper's four (`EXTRA_REWARDS`) are pure
+functions of a `StepContext`, switched on by `EnvConfig.extra_rewards`; adding one is one
+function and one registry entry (see the end of this module).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import get_args
+
 import numpy as np
 
-from covermarl.env.config import EnvConfig
+from covermarl.env.config import EnvConfig, ExtraReward
+from covermarl.env.types import REWARD_TERMS
 
 
 def cover_reward(moved: np.ndarray, v_prev: np.ndarray, cfg: EnvConfig) -> np.ndarray:
@@ -102,3 +109,82 @@ def outcome_table(max_visits: int, cfg: EnvConfig) -> tuple[np.ndarray, np.ndarr
     total += terms[:, 2]
     total += terms[:, 3]
     return terms, total
+
+
+# --- extra reward terms ----------------------------------------------------------------------
+# A term beyond the paper's four is one pure function of a `StepContext`, registered in
+# `EXTRA_REWARDS` and switched on by `EnvConfig.extra_rewards` (with a coefficient each in
+# `EnvConfig.extra_reward_coefs`). The core computes the switched-on terms after the table
+# lookup and appends them to `StepResult.reward_terms` in that order (`reward_term_names`);
+# without any, the step runs exactly as before.
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What an extra reward term may read about one step of E envs (k agents, m obstacles,
+    H x W grids), after the moves and the visit update, before any auto-reset. The arrays are
+    the core's own: a term reads them and never writes them.
+
+    active (E,k) bool: the agent acted this step (battery not empty before it, env running);
+    attempted (E,k) bool: it tried a move; moved (E,k) bool: the move succeeded;
+    collided (E,k) bool: the move failed on an occupied target; near (E,k) bool: a dynamic
+    obstacle within d_margin after the step (and no collision);
+    visit (E,k) int32: V_tot of the entered cell after this step's visits, 0 where the agent
+    did not move (so V_tot before the step = visit - 1; visit == 1 = a newly covered cell);
+    agent_pos (E,k,2), dyn_pos (E,m,2) int64 (row, col) after the step;
+    visits (E,H,W) int32 V_tot after the step; static (E,H,W) bool;
+    covered_before, covered, free_cells (E,) int64: covered cells before and after the step.
+    """
+
+    config: EnvConfig
+    active: np.ndarray
+    attempted: np.ndarray
+    moved: np.ndarray
+    collided: np.ndarray
+    near: np.ndarray
+    visit: np.ndarray
+    agent_pos: np.ndarray
+    dyn_pos: np.ndarray
+    visits: np.ndarray
+    static: np.ndarray
+    covered_before: np.ndarray
+    covered: np.ndarray
+    free_cells: np.ndarray
+
+
+ExtraTerm = Callable[[StepContext], np.ndarray]
+"""An extra reward term: `StepContext` -> (E,k) float32, before its coefficient."""
+
+
+def team_cover_reward(ctx: StepContext) -> np.ndarray:
+    """R_team_cover = the number of cells the whole team newly covered this step, given to
+    every active agent: shared credit for the team's progress (an agent's own `cover` term
+    ignores its teammates' new cells, so alone it rewards racing, not splitting the grid).
+    0 for agents that did not act. (E,k) float32."""
+    gained = (ctx.covered - ctx.covered_before).astype(np.float32)  # (E,)
+    return np.where(ctx.active, gained[:, None], np.float32(0.0))
+
+
+EXTRA_REWARDS: dict[str, ExtraTerm] = {"team_cover": team_cover_reward}
+"""Name -> extra reward term (`EnvConfig.extra_rewards` picks from these)."""
+if set(EXTRA_REWARDS) != set(get_args(ExtraReward)):  # the config's choices are these names
+    raise ImportError(
+        f"EXTRA_REWARDS {sorted(EXTRA_REWARDS)} and env.config.ExtraReward "
+        f"{sorted(get_args(ExtraReward))} disagree"
+    )
+
+
+def reward_term_names(cfg: EnvConfig) -> tuple[str, ...]:
+    """Names of the last axis of `StepResult.reward_terms` for this config: the paper's four
+    (`REWARD_TERMS`) then the switched-on extra terms."""
+    return (*REWARD_TERMS, *cfg.extra_rewards)
+
+
+def extra_rewards(ctx: StepContext) -> np.ndarray:
+    """Every switched-on extra term times its coefficient: (E,k,n) float32 in
+    `cfg.extra_rewards` order."""
+    cfg = ctx.config
+    out = np.empty((*ctx.moved.shape, len(cfg.extra_rewards)), dtype=np.float32)
+    for j, (name, coef) in enumerate(zip(cfg.extra_rewards, cfg.extra_reward_coefs, strict=True)):
+        out[..., j] = EXTRA_REWARDS[name](ctx) * np.float32(coef)
+    return out

@@ -14,7 +14,8 @@ NOOP = 4
 ACTION_DELTAS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [0, 0]], dtype=np.int64)
 
 REWARD_TERMS = ("cover", "overlap", "energy", "collision")
-"""Order of the last axis of `StepResult.reward_terms`."""
+"""The paper's four terms: the first four entries of the last axis of
+`StepResult.reward_terms` (extra terms follow, `covermarl.env.rewards.reward_term_names`)."""
 
 STATE_CHANNELS = ("agents", "dynamic_obstacles", "static_obstacles", "visits", "covered")
 """Channels of `Observation.state_grid`."""
@@ -114,7 +115,9 @@ class StepResult:
     obs: next observation (already the new episode's first one for auto-reset envs).
     done_idx (D,) int64: envs whose episode ended this step.
     final_obs: the last observation of those D finished episodes (rows follow done_idx).
-    reward (E,k) float32 = sum of reward_terms (E,k,4) float32 in `REWARD_TERMS` order.
+    reward (E,k) float32 = sum of reward_terms (E,k,4+n) float32: the paper's four in
+    `REWARD_TERMS` order, then the n `EnvConfig.extra_rewards` (names: `CoverageCore.reward_terms`,
+    `rewards.reward_term_names(config)`).
     terminated (E,) bool: all free cells covered or every agent out of battery.
     truncated (E,) bool: max_steps reached without termination.
     agent_terminated (E,k) bool: the agent's battery is empty or the episode terminated.

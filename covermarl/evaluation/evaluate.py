@@ -117,6 +117,7 @@ def _run_batch(
                 terminated=bool(terminated[i]),
                 visits=w.visits[i].copy() if record_visits else None,
                 static=w.static[i].copy() if record_visits else None,
+                term_names=core.reward_terms,
             )
         )
     return out

@@ -64,7 +64,8 @@ class Trajectory:
 
     covered (T+1,) int64: cells with V_tot >= 1 after each step (index 0 = after reset).
     moved, collided, near_obstacle, depleted (T,k) bool and energy (T,k) float: the
-    `StepResult` fields of this env. reward_terms (T,k,4) float in `REWARD_TERMS` order.
+    `StepResult` fields of this env. reward_terms (T,k,n) float named by `term_names` (the
+    paper's four, `REWARD_TERMS`, then any `EnvConfig.extra_rewards`).
     visits (H,W) int and static (H,W) bool: the final V_tot map and obstacles (optional).
     """
 
@@ -82,6 +83,7 @@ class Trajectory:
     terminated: bool
     visits: np.ndarray | None = None
     static: np.ndarray | None = None
+    term_names: tuple[str, ...] = REWARD_TERMS
 
     def __post_init__(self) -> None:
         t = self.length
@@ -92,9 +94,12 @@ class Trajectory:
             shape = getattr(self, name).shape
             if shape != (t, k):
                 raise ValueError(f"{name} must have shape (T, k) = {(t, k)}, got {shape}")
-        if self.reward_terms.shape != (t, k, len(REWARD_TERMS)):
+        n = len(self.term_names)
+        if self.term_names[:4] != REWARD_TERMS:
+            raise ValueError(f"term_names must start with {REWARD_TERMS}, got {self.term_names}")
+        if self.reward_terms.shape != (t, k, n):
             raise ValueError(
-                f"reward_terms must have shape (T, k, {len(REWARD_TERMS)}), "
+                f"reward_terms must have shape (T, k, {n}) for {self.term_names}, "
                 f"got {self.reward_terms.shape}"
             )
         if self.free_cells < 1:
@@ -169,9 +174,10 @@ def overlap_ratio(traj: Trajectory) -> float:
 
 def returns(traj: Trajectory) -> dict[str, float]:
     """Mean over agents of the episode sum: `return` (total) and `return_<term>`."""
-    per_term = traj.reward_terms.sum(0).mean(0)  # (4,) mean over agents of the sum over steps
+    per_term = traj.reward_terms.sum(0).mean(0)  # (n,) mean over agents of the sum over steps
     out = {"return": _round(traj.reward_terms.sum(-1).sum(0).mean())}
-    out.update({f"return_{n}": _round(v) for n, v in zip(REWARD_TERMS, per_term, strict=True)})
+    names = traj.term_names
+    out.update({f"return_{n}": _round(v) for n, v in zip(names, per_term, strict=True)})
     return out
 
 
@@ -219,14 +225,17 @@ def summary_entry(values: Sequence[float | None]) -> dict[str, Any]:
 
 
 def summarise(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Summary of per-episode metric objects: one `summary_entry` per `SUMMARY_METRICS` key.
+    """Summary of per-episode metric objects: one `summary_entry` per `SUMMARY_METRICS` key,
+    then per extra reward term's `return_<name>` (episodes of an `EnvConfig.extra_rewards` run).
 
     Makespans are means over the episodes that reached the level; `censored` counts the
     others. For every other metric `censored` is 0.
     """
     if not episodes:
         raise ValueError("cannot summarise zero episodes")
-    return {key: summary_entry([ep[key] for ep in episodes]) for key in SUMMARY_METRICS}
+    extra = [key for key in episodes[0] if key.startswith("return_") and key not in TERM_METRICS]
+    keys = (*SUMMARY_METRICS, *extra)
+    return {key: summary_entry([ep[key] for ep in episodes]) for key in keys}
 
 
 def coverage_curve_summary(trajs: Sequence[Trajectory], horizon: int) -> dict[str, Any]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from covermarl.buffers import Storage
 from covermarl.env.core import CoverageCore
-from covermarl.env.types import REWARD_TERMS, Observation, StepResult
+from covermarl.env.types import Observation, StepResult
 
 __all__ = ["Collector", "EpisodeStats"]
 
@@ -35,7 +35,7 @@ class EpisodeStats:
     length: int
     """Steps taken."""
     terms: dict[str, float] = field(default_factory=dict)
-    """Per-agent mean return of each reward term (`REWARD_TERMS`)."""
+    """Per-agent mean return of each reward term (`CoverageCore.reward_terms`)."""
     intrinsic: float = 0.0
     """Per-agent mean summed curiosity reward (0 when curiosity is off); never in evaluation."""
 
@@ -55,7 +55,7 @@ class Collector:
         self.obs: Observation = core.reset(seeds)
         e, k = core.num_envs, core.n_agents
         self.ep_return = np.zeros((e, k), dtype=np.float64)
-        self.ep_terms = np.zeros((e, k, len(REWARD_TERMS)), dtype=np.float64)
+        self.ep_terms = np.zeros((e, k, len(core.reward_terms)), dtype=np.float64)
         self.ep_intrinsic = np.zeros((e, k), dtype=np.float64)
         self.ep_len = np.zeros(e, dtype=np.int64)
 
@@ -106,7 +106,7 @@ class Collector:
                     length=int(self.ep_len[i]),
                     terms={
                         name: float(self.ep_terms[i, :, j].mean())
-                        for j, name in enumerate(REWARD_TERMS)
+                        for j, name in enumerate(self.core.reward_terms)
                     },
                     intrinsic=float(self.ep_intrinsic[i].mean()),
                 )

@@ -39,7 +39,7 @@ from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.env.pettingzoo import CoverageParallelEnv
 from covermarl.env.render import rgb_frame
-from covermarl.env.types import N_ACTIONS, REWARD_TERMS, Observation, StepResult
+from covermarl.env.types import N_ACTIONS, Observation, StepResult
 from covermarl.wrappers import missing_extra
 
 try:
@@ -47,8 +47,6 @@ try:
     from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 except ImportError as err:  # pragma: no cover - depends on the install
     raise missing_extra("sb3", "covermarl.wrappers.sb3", err) from err
-
-_REWARD_KEYS = tuple(f"reward_{n}" for n in REWARD_TERMS)
 
 
 def flat_observations(obs: Observation) -> np.ndarray:
@@ -182,7 +180,7 @@ class CoverageVecEnv(VecEnv):
         and the agent's battery (both of the finished episode where one ended)."""
         e, k = self.core.num_envs, self.n_agents
         if result is None:
-            terms = np.zeros((e * k, len(REWARD_TERMS)))
+            terms = np.zeros((e * k, len(self.core.reward_terms)))
             coverage = self.core.world.coverage
             battery = self.core.world.battery.reshape(-1)
         else:
@@ -196,9 +194,10 @@ class CoverageVecEnv(VecEnv):
                 frac = result.final_obs.state_vector[:, 2:].reshape(-1, k, 3)[..., 2]
                 rows = (result.done_idx[:, None] * k + np.arange(k)).reshape(-1)
                 battery[rows] = frac.reshape(-1).astype(np.float64) * cap
+        keys = [f"reward_{n}" for n in self.core.reward_terms]
         out = []
         for j in range(e * k):
-            info = dict(zip(_REWARD_KEYS, terms[j].tolist(), strict=True))
+            info = dict(zip(keys, terms[j].tolist(), strict=True))
             info["coverage"] = float(coverage[j // k])
             info["battery"] = float(battery[j])
             out.append(info)
