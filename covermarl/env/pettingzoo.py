@@ -90,8 +90,9 @@ class CoverageParallelEnv(ParallelEnv):
     |           | obstacle inside the window is within `d_margin` (Manhattan) after the |
     |           | move, else 0 |
 
-    The reward is the sum of the four; every coefficient is an `EnvConfig` field (table in
-    `CoverageCore`). `infos[agent]` is flat, every value a float (`INFO_KEYS`):
+    The reward is the sum of the four (and of any `EnvConfig.extra_rewards` terms); every
+    coefficient is an `EnvConfig` field (table in `CoverageCore`). `infos[agent]` is flat,
+    every value a float (`INFO_KEYS`):
     `reward_cover`, `reward_overlap`, `reward_energy`, `reward_collision` (the four terms of
     this step's reward, 0 at reset; then `reward_<name>` per `EnvConfig.extra_rewards` term,
     `info_keys(config)`), `coverage` (fraction of free cells covered) and
