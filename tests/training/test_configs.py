@@ -21,10 +21,17 @@ from covermarl.training.peer_sb3 import load_peer_config
 # lists of them (tests/cli/test_evaluate_layouts.py), not configs; configs/peers/ holds
 # `PeerConfig`s (tested below)
 PEERS = configs_dir() / "peers"
+
+
+def _off_policy(path: Path) -> bool:
+    """MADDPG configs; the on-policy (MAPPO / IPPO) ones load in tests/training/test_on_policy.py."""
+    return load_yaml(path).get("algo", {}).get("name", "maddpg") == "maddpg"
+
+
 ALL_YAML = sorted(
     p
     for p in configs_dir().rglob("*.yaml")
-    if p.parent.name not in ("maps", "layouts") and PEERS not in p.parents
+    if p.parent.name not in ("maps", "layouts") and PEERS not in p.parents and _off_policy(p)
 )
 PAPER = configs_dir() / "paper"
 
@@ -52,7 +59,9 @@ def test_every_shipped_yaml_loads(path: Path) -> None:
             assert got == (list(value) if isinstance(value, tuple) else value), (section, key)
 
 
-@pytest.mark.parametrize("path", sorted(PAPER.rglob("*.yaml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", [p for p in sorted(PAPER.rglob("*.yaml")) if _off_policy(p)], ids=lambda p: p.stem
+)
 def test_paper_configs_carry_the_paper_values(path: Path) -> None:
     cfg = load_experiment_config(path)
     a, r, e = cfg.algo, cfg.replay, cfg.env

@@ -1,0 +1,40 @@
+# MAPPO on the paper's 10x10 setting (Table 1 cell "ETR 3x3" of the 10x10 map): 3 agents,
+# 15 static + 2 dynamic obstacles, 90-step episodes, ETR observations with a 3x3 window.
+# The learner's knobs and why: docs/ppo.md. Trained by
+#   python -m covermarl.training.on_policy --config configs/paper/mappo_etr_10x10_w3.yaml --out runs/X
+env:
+  height: 10
+  width: 10
+  n_static_obstacles: 15
+  map_generator: random
+  n_agents: 3
+  n_dynamic_obstacles: 2
+  max_steps: 90
+  observation: etr
+  window: 3
+algo:
+  name: mappo
+  num_envs: 128
+  rollout_length: 64
+  total_env_steps: 1500000
+  epochs: 4
+  minibatches: 4
+  lr: 0.0005
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  ent_coef_final: 0.0
+  hidden: 128
+  recurrent: true
+  chunk_length: 16
+  critic_hidden: 256
+train:
+  seed: 0
+  torch_threads: 1
+  max_cpu_minutes: 15
+  max_minutes: 65
+  eval_every: 10
+  eval_episodes: 50
+eval:
+  episodes: 100
+  seed: 1

@@ -1,0 +1,38 @@
+# MAPPO on the paper's 20x20 setting (Table 1 cell "ETR 5x5"): 5 agents, 40 static +
+# 4 dynamic obstacles, 140-step episodes, ETR observations with a 5x5 window.
+# The learner's knobs and why: docs/ppo.md. Trained by
+#   python -m covermarl.training.on_policy --config configs/paper/mappo_etr_20x20_w5.yaml --out runs/X
+env:
+  height: 20
+  width: 20
+  n_static_obstacles: 40
+  map_generator: random
+  n_agents: 5
+  n_dynamic_obstacles: 4
+  max_steps: 140
+  observation: etr
+  window: 5
+algo:
+  name: mappo
+  num_envs: 64
+  rollout_length: 128
+  total_env_steps: 1200000
+  epochs: 4
+  minibatches: 4
+  lr: 0.0005
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  ent_coef_final: 0.0
+  hidden: 256
+  critic_hidden: 256
+train:
+  seed: 0
+  torch_threads: 1
+  max_cpu_minutes: 20
+  max_minutes: 65
+  eval_every: 10
+  eval_episodes: 50
+eval:
+  episodes: 100
+  seed: 1

@@ -1,0 +1,296 @@
+"""Actor and value networks for the PPO learners (MAPPO / IPPO), sized for speed on a CPU.
+
+The paper's networks (section 5.2) are for MADDPG; PPO here needs one forward of the actor
+per agent-step at collection time and `epochs` forward+backward passes per sample, so the
+networks are kept small (the paper's sizes would cost ~3x the multiply-adds, see
+docs/ppo.md for the measured trade-off)::
+
+    encoder (ETR, "cnn"):   grid --scale--> Conv(C->c1, 3x3, p1) ReLU
+                            -> Conv(c1->c2, 3x3, stride s, p1) ReLU -> flatten
+                            [flat, vector, agent one-hot] -> Linear(hidden) ReLU
+                            (s = 2 for windows >= 7, else 1: a 9x9 window keeps 5x5 cells)
+    encoder (PIL, "mlp"):   [grid codes / 3 flattened, vector, agent one-hot]
+                            -> Linear(hidden) ReLU -> Linear(hidden) ReLU
+    actor:                  encoder -> [GRUCell(hidden) if recurrent] -> Linear(hidden) ReLU
+                            -> Linear(A) logits
+    StateCritic (MAPPO):    state_grid --scale--> [Conv(5->c1, 3x3, p1) ReLU
+                            -> Conv(c1->c2, 3x3, s2, p1) ReLU] (cnn only) -> flatten,
+                            state_vector -> Linear(critic_hidden) ReLU (once per env)
+                            [trunk, agent one-hot] -> Linear(hidden) ReLU -> Linear(1)
+    ObsCritic (IPPO):       encoder on the agent's own observation -> Linear(hidden) ReLU
+                            -> Linear(1)
+
+The state critic's trunk runs once per env and only the small head per agent, so a MAPPO
+value costs about one actor forward. Inputs arrive as the raw uint8 codes of
+docs/interfaces.md and are scaled by the networks (`normalise_obs_grid`).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+from torch import nn
+
+from covermarl.models.mlp import normalise_obs_grid, normalise_state_grid
+
+__all__ = ["ObsCritic", "ObsEncoder", "PPOActor", "StateCritic", "reset_rows"]
+
+EncoderKind = Literal["cnn", "mlp"]
+
+
+def reset_rows(hidden: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+    """``hidden (B,H)`` with the rows where ``first (B,)`` is True set to zero."""
+    return hidden * (~first).to(hidden.dtype).unsqueeze(-1)
+
+
+def _one_hot(agent_id: torch.Tensor | None, n: int) -> torch.Tensor | None:
+    if n == 0:
+        return None
+    if agent_id is None:
+        raise ValueError(f"agent_id is required: the network was built with {n} agent ids")
+    return nn.functional.one_hot(agent_id.to(torch.int64), n).to(torch.float32)
+
+
+class ObsEncoder(nn.Module):
+    """Local observation ``grid (B,C,z,z)`` uint8, ``vector (B,V)`` -> features ``(B, hidden)``.
+
+    Args:
+        kind: ``"cnn"`` (ETR or PIL grid through two convs) or ``"mlp"`` (flattened grid).
+        grid_shape: ``(C, z, z)``.
+        vector_dim: V.
+        n_agent_ids: size of the agent one-hot input (0 = none).
+        hidden: output width.
+        channels: filters of the two convs (cnn only).
+    """
+
+    def __init__(
+        self,
+        kind: EncoderKind,
+        grid_shape: tuple[int, int, int],
+        vector_dim: int,
+        n_agent_ids: int,
+        hidden: int,
+        channels: tuple[int, int] = (16, 32),
+    ) -> None:
+        super().__init__()
+        c, z, _ = grid_shape
+        self.kind = kind
+        self.grid_shape = grid_shape
+        self.vector_dim = vector_dim
+        self.n_agent_ids = n_agent_ids
+        extra = vector_dim + n_agent_ids
+        if kind == "cnn":
+            stride = 2 if z >= 7 else 1
+            side = (z - 1) // stride + 1
+            c1, c2 = channels
+            self.conv: nn.Module = nn.Sequential(
+                nn.Conv2d(c, c1, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(c1, c2, 3, stride=stride, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+            )
+            self.fc: nn.Module = nn.Sequential(
+                nn.Linear(c2 * side * side + extra, hidden), nn.ReLU()
+            )
+        elif kind == "mlp":
+            self.conv = nn.Flatten()
+            self.fc = nn.Sequential(
+                nn.Linear(c * z * z + extra, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, hidden),
+                nn.ReLU(),
+            )
+        else:
+            raise ValueError(f"unknown encoder kind {kind!r}; expected 'cnn' or 'mlp'")
+
+    def forward(
+        self, grid: torch.Tensor, vector: torch.Tensor, agent_id: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``grid (B,C,z,z)``, ``vector (B,V)``, ``agent_id (B,)`` int64 -> ``(B, hidden)``."""
+        if tuple(grid.shape[1:]) != self.grid_shape or vector.shape[-1] != self.vector_dim:
+            raise ValueError(
+                f"expected grid (B,{self.grid_shape}) and vector (B,{self.vector_dim}), got "
+                f"{tuple(grid.shape)} and {tuple(vector.shape)}"
+            )
+        parts = [self.conv(normalise_obs_grid(grid)), vector.to(torch.float32)]
+        ids = _one_hot(agent_id, self.n_agent_ids)
+        if ids is not None:
+            parts.append(ids)
+        out: torch.Tensor = self.fc(torch.cat(parts, dim=1))
+        return out
+
+
+class PPOActor(nn.Module):
+    """Policy logits from the agent's own observation (decentralised execution).
+
+    Args:
+        encoder: ``"cnn"`` or ``"mlp"`` (see :class:`ObsEncoder`).
+        grid_shape, vector_dim, n_agent_ids, hidden, channels: of the encoder.
+        recurrent: add a GRUCell of width ``hidden`` after the encoder.
+        n_actions: A.
+    """
+
+    def __init__(
+        self,
+        encoder: EncoderKind,
+        grid_shape: tuple[int, int, int],
+        vector_dim: int,
+        n_agent_ids: int,
+        hidden: int = 128,
+        channels: tuple[int, int] = (16, 32),
+        recurrent: bool = False,
+        n_actions: int = 5,
+    ) -> None:
+        super().__init__()
+        self.encoder = ObsEncoder(encoder, grid_shape, vector_dim, n_agent_ids, hidden, channels)
+        self.recurrent = recurrent
+        self.hidden_size = hidden
+        self.gru = nn.GRUCell(hidden, hidden) if recurrent else None
+        self.head = nn.Sequential(
+            nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_actions)
+        )
+        # small last layer: near-uniform initial policy (as in the PPO implementation details)
+        last = self.head[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.orthogonal_(last.weight, 0.01)
+        nn.init.zeros_(last.bias)
+
+    def forward(
+        self,
+        grid: torch.Tensor,
+        vector: torch.Tensor,
+        agent_id: torch.Tensor | None = None,
+        hidden: torch.Tensor | None = None,
+        first: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One step for ``B`` agents: logits ``(B,A)`` and the new hidden ``(B,H)`` (or None).
+
+        ``hidden`` is the state before this step (None = zeros); rows where ``first (B,)``
+        is True are reset to zeros first (episode start).
+        """
+        x = self.encoder(grid, vector, agent_id)
+        if self.gru is None:
+            return self.head(x), None
+        if hidden is None:
+            hidden = x.new_zeros(x.shape[0], self.hidden_size)
+        if first is not None:
+            hidden = reset_rows(hidden, first)
+        h = self.gru(x, hidden)
+        return self.head(h), h
+
+    def forward_sequence(
+        self,
+        grid: torch.Tensor,
+        vector: torch.Tensor,
+        first: torch.Tensor,
+        hidden0: torch.Tensor,
+        agent_id: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Chunked BPTT unroll: ``grid (L,B,C,z,z)``, ``vector (L,B,V)``, ``first (L,B)``,
+        ``hidden0 (B,H)`` the state before step 0, ``agent_id (L,B)`` -> logits ``(L,B,A)``.
+
+        The hidden state is zeroed before every step where ``first`` is True, so no gradient
+        or memory crosses an episode start inside a chunk.
+        """
+        n_steps, b = first.shape
+        ids = None if agent_id is None else agent_id.reshape(n_steps * b)
+        x = self.encoder(
+            grid.reshape(n_steps * b, *grid.shape[2:]), vector.reshape(n_steps * b, -1), ids
+        )
+        if self.gru is None:
+            return self.head(x).reshape(n_steps, b, -1)
+        x = x.reshape(n_steps, b, -1)
+        h = hidden0
+        outs = []
+        for t in range(n_steps):
+            h = self.gru(x[t], reset_rows(h, first[t]))
+            outs.append(h)
+        return self.head(torch.stack(outs)).reshape(n_steps, b, -1)
+
+
+class StateCritic(nn.Module):
+    """MAPPO value ``V(s, i)`` for every agent from the global state.
+
+    Args:
+        state_shape: ``(5, H, W)``.
+        state_vector_dim: S.
+        n_agents: k (values returned per agent; the agent one-hot enters the head).
+        hidden: width of the trunk and head.
+        channels: filters of the two convs (cnn only).
+        kind: ``"mlp"`` (flattened state) or ``"cnn"``.
+    """
+
+    def __init__(
+        self,
+        state_shape: tuple[int, int, int],
+        state_vector_dim: int,
+        n_agents: int,
+        hidden: int = 128,
+        channels: tuple[int, int] = (16, 32),
+        kind: EncoderKind = "mlp",
+    ) -> None:
+        super().__init__()
+        c, h, w = state_shape
+        c1, c2 = channels
+        self.state_shape = state_shape
+        self.n_agents = n_agents
+        self.conv: nn.Module
+        if kind == "cnn":
+            self.conv = nn.Sequential(
+                nn.Conv2d(c, c1, 3, padding=1),
+                nn.ReLU(),
+                nn.Conv2d(c1, c2, 3, stride=2, padding=1),
+                nn.ReLU(),
+                nn.Flatten(),
+            )
+            flat = c2 * ((h + 1) // 2) * ((w + 1) // 2)
+        elif kind == "mlp":
+            self.conv = nn.Flatten()
+            flat = c * h * w
+        else:
+            raise ValueError(f"unknown critic encoder {kind!r}; expected 'cnn' or 'mlp'")
+        self.trunk = nn.Sequential(nn.Linear(flat + state_vector_dim, hidden), nn.ReLU())
+        self.head = nn.Sequential(
+            nn.Linear(hidden + n_agents, hidden), nn.ReLU(), nn.Linear(hidden, 1)
+        )
+        self.register_buffer("_eye", torch.eye(n_agents))
+
+    def forward(self, state_grid: torch.Tensor, state_vector: torch.Tensor) -> torch.Tensor:
+        """``state_grid (E,5,H,W)`` uint8, ``state_vector (E,S)`` -> values ``(E,k)``."""
+        if tuple(state_grid.shape[1:]) != self.state_shape:
+            raise ValueError(
+                f"state_grid must be (E,{self.state_shape}), got {tuple(state_grid.shape)}"
+            )
+        feats = self.conv(normalise_state_grid(state_grid, self.n_agents))
+        z = self.trunk(torch.cat([feats, state_vector.to(torch.float32)], dim=1))  # (E,h)
+        e, k = z.shape[0], self.n_agents
+        eye: torch.Tensor = self._eye
+        x = torch.cat([z.unsqueeze(1).expand(e, k, z.shape[1]), eye.expand(e, k, k)], dim=2)
+        out: torch.Tensor = self.head(x).squeeze(-1)
+        return out
+
+
+class ObsCritic(nn.Module):
+    """IPPO value ``V(o_i)`` from the agent's own observation (plus its id when shared)."""
+
+    def __init__(
+        self,
+        encoder: EncoderKind,
+        grid_shape: tuple[int, int, int],
+        vector_dim: int,
+        n_agent_ids: int,
+        hidden: int = 128,
+        channels: tuple[int, int] = (16, 32),
+    ) -> None:
+        super().__init__()
+        self.encoder = ObsEncoder(encoder, grid_shape, vector_dim, n_agent_ids, hidden, channels)
+        self.head = nn.Sequential(nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(
+        self, grid: torch.Tensor, vector: torch.Tensor, agent_id: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``grid (B,C,z,z)``, ``vector (B,V)``, ``agent_id (B,)`` -> values ``(B,)``."""
+        out: torch.Tensor = self.head(self.encoder(grid, vector, agent_id)).squeeze(-1)
+        return out
