@@ -300,7 +300,9 @@ class PPOLearner:
         f = first.repeat_interleave(k, dim=1)  # (L, N*k)
         if len(self.actors) == 1:
             ids = self._agent_ids(n).expand(n_steps, n * k)
-            out = self.actors[0].forward_sequence(
+            actor = self.actors[0]
+            assert isinstance(actor, PPOActor)
+            out = actor.forward_sequence(
                 grid.reshape(n_steps, n * k, *grid.shape[3:]),
                 vector.reshape(n_steps, n * k, -1),
                 f,
@@ -308,11 +310,10 @@ class PPOLearner:
                 ids,
             )
             return out.reshape(n_steps, n, k, -1)
+        actors = [a for a in self.actors if isinstance(a, PPOActor)]
         return torch.stack(
             [
-                self.actors[i].forward_sequence(
-                    grid[:, :, i], vector[:, :, i], first, hidden0[:, i]
-                )
+                actors[i].forward_sequence(grid[:, :, i], vector[:, :, i], first, hidden0[:, i])
                 for i in range(k)
             ],
             2,
@@ -420,7 +421,7 @@ class PPOLearner:
         if self.curiosity is not None:
             r_int = self._intrinsic(buf)
             metrics["reward_int"] = float(r_int.mean())
-            reward = reward + np.float32(c.curiosity_alpha) * r_int
+            reward = (reward + np.float32(c.curiosity_alpha) * r_int).astype(np.float32)
         nxt = ops.next_state_values(buf.value, buf.last_value, buf.truncated, buf.boot_value)
         done = buf.terminated | buf.truncated
         adv, ret = ops.gae(reward, buf.value, nxt, buf.terminated, done, c.gamma, c.gae_lambda)
@@ -525,7 +526,9 @@ class PPOLearner:
             return None
         if len(self.critics) != 1:
             raise NotImplementedError("popart with per-agent critics")
-        last = self.critics[0].head[-1]
+        critic = self.critics[0]
+        assert isinstance(critic, StateCritic | ObsCritic)
+        last = critic.head[-1]
         assert isinstance(last, nn.Linear)
         return last
 

@@ -255,6 +255,7 @@ class StateCritic(nn.Module):
         self.head = nn.Sequential(
             nn.Linear(hidden + n_agents, hidden), nn.ReLU(), nn.Linear(hidden, 1)
         )
+        self._eye: torch.Tensor
         self.register_buffer("_eye", torch.eye(n_agents))
 
     def forward(self, state_grid: torch.Tensor, state_vector: torch.Tensor) -> torch.Tensor:
@@ -266,7 +267,7 @@ class StateCritic(nn.Module):
         feats = self.conv(normalise_state_grid(state_grid, self.n_agents))
         z = self.trunk(torch.cat([feats, state_vector.to(torch.float32)], dim=1))  # (E,h)
         e, k = z.shape[0], self.n_agents
-        eye: torch.Tensor = self._eye
+        eye = self._eye
         x = torch.cat([z.unsqueeze(1).expand(e, k, z.shape[1]), eye.expand(e, k, k)], dim=2)
         out: torch.Tensor = self.head(x).squeeze(-1)
         return out
