@@ -26,6 +26,7 @@ import torch
 from torch import nn
 
 from covermarl.algos import ppo_ops as ops
+from covermarl.algos.base import NonFiniteLossError
 from covermarl.buffers.rollout import RolloutBuffer
 from covermarl.config_io import ConfigError, from_dict, to_dict
 from covermarl.env.config import EnvConfig
@@ -256,6 +257,20 @@ class PPOLearner:
         self.updates_done = 0
         self.env_steps = 0
 
+    @classmethod
+    def from_config(cls, config: Any, device: str = "cpu") -> PPOLearner:
+        """Build from a run config with `env`, `algo` (a `PPOConfig`) and `train.seed`."""
+        if device != "cpu":
+            raise ValueError(f"the PPO learner runs on the CPU only, got device {device!r}")
+        if not isinstance(config.algo, PPOConfig):
+            raise TypeError(f"config.algo must be a PPOConfig, got {type(config.algo).__name__}")
+        return make_ppo(config.algo, config.env, seed=config.train.seed)
+
+    @property
+    def updates(self) -> int:
+        """Updates (rollouts learned from) so far (the `Learner` protocol's counter)."""
+        return self.updates_done
+
     # ------------------------------------------------------------------ networks
     def _agent_ids(self, n: int) -> torch.Tensor:
         return torch.arange(self.k).repeat(n)
@@ -405,7 +420,7 @@ class PPOLearner:
         """GAE over a full rollout, then `epochs` x `minibatches` PPO steps. Returns metrics.
 
         ``progress`` overrides the schedules' position (the loop passes it when a time budget
-        binds before `total_env_steps`). Raises FloatingPointError naming the loss when a
+        binds before `total_env_steps`). Raises `NonFiniteLossError` naming the loss when a
         loss is not finite.
         """
         c = self.config
@@ -499,7 +514,7 @@ class PPOLearner:
         loss = pg_loss - ent_coef * entropy + c.vf_coef * v_loss
         for name, val in (("policy", pg_loss), ("value", v_loss), ("entropy", entropy)):
             if not torch.isfinite(val):
-                raise FloatingPointError(
+                raise NonFiniteLossError(
                     f"non-finite {name} loss ({val.item()}) at update {self.updates_done}"
                 )
         self.optimizer.zero_grad()

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from covermarl.algos.ppo import PPOConfig, make_ppo
+from covermarl.algos.base import Learner
+from covermarl.algos.ppo import PPOConfig, PPOLearner, make_ppo
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
@@ -177,10 +178,15 @@ def test_same_seed_gives_the_same_training_run(changes: dict[str, object]) -> No
     assert not all(torch.equal(a[k], c[k]) for k in a)
 
 
-def test_run_config_sections_are_typed() -> None:
+def test_run_config_sections_are_typed_and_the_learner_meets_the_protocol() -> None:
     cfg = OnPolicyRunConfig()
     assert isinstance(cfg.algo, PPOConfig) and isinstance(cfg.train, OnPolicyTrainConfig)
     assert dataclasses.is_dataclass(cfg.eval)
+    learner = PPOLearner.from_config(cfg)
+    assert isinstance(learner, Learner) and learner.on_policy and learner.updates == 0
+    assert learner.name == "mappo"
+    ippo = PPOLearner.from_config(dataclasses.replace(cfg, algo=PPOConfig(name="ippo")))
+    assert ippo.name == "ippo"
 
 
 @pytest.mark.learning

@@ -24,7 +24,7 @@ PEERS = configs_dir() / "peers"
 
 
 def _off_policy(path: Path) -> bool:
-    """MADDPG configs; the on-policy (MAPPO / IPPO) ones load in tests/training/test_on_policy.py."""
+    """MADDPG configs; MAPPO / IPPO ones load in tests/training/test_on_policy.py."""
     return load_yaml(path).get("algo", {}).get("name", "maddpg") == "maddpg"
 
 
