@@ -35,6 +35,7 @@ from covermarl.env.core import CoverageCore
 from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.evaluation.seeds import train_seeds
 from covermarl.io import write_json_atomic
+from covermarl.training.checkpoint import write_checkpoint
 
 __all__ = ["OnPolicyRunConfig", "OnPolicyTrainConfig", "collect", "load_run_config", "train"]
 
@@ -262,8 +263,6 @@ def train(
     train_cpu_s = time.process_time() - cpu0
     load1 = os.getloadavg()
     if save:
-        from covermarl.training.checkpoint import write_checkpoint
-
         write_checkpoint(
             out / "last.pt", {"learner": learner.state_dict(), "run_config": to_dict(cfg)}
         )
