@@ -31,7 +31,8 @@ train:
   torch_threads: 1
   max_cpu_minutes: 20
   max_minutes: 65
-  eval_every: 10
+  eval_every: 600  # training episodes (about 10 rollouts)
+  eval_seed: 7  # progress checks' odd stream, not the final eval's
   eval_episodes: 50
 eval:
   episodes: 100

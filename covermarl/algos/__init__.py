@@ -1,7 +1,8 @@
 """covermarl.algos: the learners (`LEARNERS`, by `algo.name`) and their shared pieces.
 
 `base` is the `Learner` protocol, `maddpg` discrete MADDPG with its config, `gumbel` the
-masked Gumbel-softmax helpers. A new algorithm adds its module and one entry here.
+masked Gumbel-softmax helpers, `ppo` MAPPO / IPPO (on-policy). A new algorithm adds its
+module and one entry here.
 """
 
 from __future__ import annotations
@@ -9,12 +10,18 @@ from __future__ import annotations
 from typing import Any
 
 from covermarl.algos.maddpg import MADDPG
+from covermarl.algos.ppo import IPPOLearner, MAPPOLearner
 from covermarl.config_io import ConfigError
 
 __all__ = ["DEFAULT_LEARNER", "LEARNERS", "algo_config_class", "learner_class"]
 
-LEARNERS: dict[str, type] = {MADDPG.name: MADDPG}
-"""`algo.name` -> learner class (each has `config_class` and `from_config`)."""
+LEARNERS: dict[str, type] = {
+    MADDPG.name: MADDPG,
+    MAPPOLearner.name: MAPPOLearner,
+    IPPOLearner.name: IPPOLearner,
+}
+"""`algo.name` -> learner class (each has `config_class` and `from_config`). `mappo` and
+`ippo` are the one `PPOLearner` (`algos.ppo`), whose `algo.name` picks the value input."""
 
 DEFAULT_LEARNER = "maddpg"
 """The learner of configs and checkpoints that name none (all written before the registry)."""

@@ -61,18 +61,32 @@ class TrainConfig:
     """Schedule, seeds and resources of a training run."""
 
     episodes: int = 5000
-    """Training episodes (summed over the parallel envs); the paper trains 5000."""
+    """Training episodes (summed over the parallel envs); the paper trains 5000. Off-policy
+    learners only: on-policy ones (MAPPO / IPPO) schedule by `algo.total_env_steps`."""
     num_envs: int = 8
-    """E parallel envs of the batched core collecting experience."""
+    """E parallel envs of the batched core collecting experience (off-policy learners;
+    on-policy ones size their rollout with `algo.num_envs`)."""
     warmup_steps: int = 1000
     """Transitions collected with uniformly random allowed actions before learning starts."""
     updates_per_step: float = 0.25
     """Gradient updates per batched env step (E transitions); fractional values update every
     1/x steps, e.g. 0.25 = one update every 4 batched steps."""
     eval_every: int = 250
-    """Held-out greedy evaluation every this many training episodes (0 = only at the end)."""
+    """Held-out greedy evaluation every this many training episodes (0 = only at the end);
+    on-policy learners check it at rollout boundaries."""
     eval_episodes: int = 20
     """Episodes of each periodic held-out evaluation (picks `best.pt`)."""
+    eval_seed: int | None = None
+    """Base seed of the periodic evaluations' odd stream (None = `eval.seed`). Read by the
+    on-policy loop, so progress checks can avoid the final evaluation's maps; the off-policy
+    loop evaluates on `eval.seed`."""
+    max_minutes: float | None = None
+    """Wall-clock budget in minutes (None = none). On-policy learners only: their lr and
+    entropy schedules then follow whichever budget is used up fastest, and the run stops at
+    the first rollout boundary past it (no longer a function of the seed alone)."""
+    max_cpu_minutes: float | None = None
+    """Budget of the process's CPU time in minutes (None = none; on-policy learners only): on
+    a machine shared with other jobs it measures the work a run gets."""
     checkpoint_every: int = 250
     """Write `last.pt` every this many episodes (and always at the end)."""
     save_replay: bool = False
@@ -103,6 +117,9 @@ class TrainConfig:
                 "eval_every": ">= 0",
                 "eval_episodes": ">= 1",
                 "checkpoint_every": ">= 1",
+                "eval_seed": ">= 0",
+                "max_minutes": "> 0",
+                "max_cpu_minutes": "> 0",
                 "seed": ">= 0",
                 "torch_threads": ">= 0",
                 "log_every": ">= 1",

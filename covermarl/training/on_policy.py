@@ -2,113 +2,71 @@
 
     rollout: T steps of E auto-resetting envs -> `RolloutBuffer` (one batched actor forward
              and one `CoverageCore.step` per step; truncated episodes get V(final_obs))
-    update:  `PPOLearner.update(rollout)` (GAE, minibatch epochs)
-    every `train.eval_every` updates: greedy coverage on `train.eval_episodes` held-out maps of
-             the odd stream `train.eval_seed` (never the final evaluation's stream)
-    end:     greedy and sampled evaluation on `eval.episodes` maps of `eval.seed`, written to
-             `<out>/summary.json` (+ `updates.csv`, `eval.csv`, `last.pt`).
+    update:  `learner.update(rollout)` (GAE, minibatch epochs); a NaN/inf loss raises
+             `NonFiniteLossError` naming it, and `last.pt` stays the last good state
+    every `train.eval_every` training episodes (checked at rollout boundaries): greedy
+             coverage on `train.eval_episodes` held-out maps of the odd stream
+             `train.eval_seed` (None = `eval.seed`); the best one is `best.pt`
+    end:     greedy and sampled evaluation of `best.pt` (else the final actors) on
+             `eval.episodes` maps of `eval.seed`.
 
-Run: ``python -m covermarl.training.on_policy --config configs/paper/mappo_etr_10x10_w9.yaml
---out runs/mappo_w9 [--set algo.total_env_steps=...] [--summary results/ppo/x.json]``.
+The run folder is the off-policy loop's: `config.yaml`, `episodes.csv`, `updates.csv`,
+`eval.csv`, `tb/`, `last.pt` (atomic, every `train.checkpoint_every` episodes and at the end),
+`best.pt`, `curves.png`, `final_eval.json` (greedy), plus `summary.json` (greedy and
+sampled, timings, machine). `resume=True` continues from `last.pt` at its rollout boundary;
+on the CPU with no binding budget the result is bit-identical to an uninterrupted run.
+
+The config is the one `ExperimentConfig` (`covermarl.training.config`) with an on-policy
+`algo` (`PPOConfig`); `covermarl train` dispatches here on `learner.on_policy`. The command
+line ``python -m covermarl.training.on_policy --config FILE --out DIR [--set k=v]
+[--summary results/ppo/x.json]`` is kept for the runs of docs/ppo.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from covermarl.algos.ppo import PPOConfig, PPOLearner, make_ppo
+from covermarl.algos.ppo import PPOConfig, PPOLearner
 from covermarl.buffers.rollout import RolloutBuffer
-from covermarl.config_io import ConfigError, apply_overrides, from_dict, load_yaml, to_dict
+from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.evaluation.seeds import train_seeds
 from covermarl.io import write_json_atomic
-from covermarl.training.checkpoint import write_checkpoint
+from covermarl.training.checkpoint import (
+    CheckpointError,
+    build_learner,
+    config_differences,
+    load_learner_state,
+    load_policy,
+    read_checkpoint,
+    write_checkpoint,
+)
+from covermarl.training.config import (
+    ExperimentConfig,
+    load_experiment_config,
+    save_experiment_config,
+)
+from covermarl.training.logger import MetricsLogger
+from covermarl.training.off_policy import plot_training_curves
 
-__all__ = ["OnPolicyRunConfig", "OnPolicyTrainConfig", "collect", "load_run_config", "train"]
+__all__ = ["Collector", "collect", "load_run_config", "make_buffer", "make_collector", "train"]
 
-
-@dataclass(frozen=True)
-class OnPolicyTrainConfig:
-    """Schedule and resources of an on-policy run."""
-
-    seed: int = 0
-    """Base seed: network init, sampling and the training env seeds (`train_seeds`)."""
-    torch_threads: int = 2
-    """torch.set_num_threads (0 = torch's default); see docs/ppo.md for the measurement."""
-    max_minutes: float | None = None
-    """Wall-clock budget in minutes (None = none)."""
-    max_cpu_minutes: float | None = None
-    """Budget of this process's CPU time in minutes (None = none): on a machine shared with
-    other jobs it measures the work a run gets, as wall time would on an idle machine.
-
-    With a budget the lr and entropy schedules follow whichever of env steps, wall time and
-    CPU time is used up fastest, and the run stops at the first rollout boundary where one is
-    spent; a run whose budget binds is then no longer a function of the seed alone."""
-    eval_every: int = 10
-    """Greedy progress evaluation every this many updates (0 = never)."""
-    eval_episodes: int = 50
-    """Maps of each progress evaluation."""
-    eval_seed: int = 7
-    """Base seed of the progress evaluations' odd stream (differs from `eval.seed`)."""
-
-    def __post_init__(self) -> None:
-        if self.seed < 0:
-            raise ConfigError(f"train.seed must be >= 0, got {self.seed}")
-        if self.torch_threads < 0:
-            raise ConfigError(f"train.torch_threads must be >= 0, got {self.torch_threads}")
-        for name in ("max_minutes", "max_cpu_minutes"):
-            value = getattr(self, name)
-            if value is not None and value <= 0:
-                raise ConfigError(f"train.{name} must be > 0 or null, got {value}")
-        if self.eval_every < 0 or self.eval_episodes < 1:
-            raise ConfigError("train.eval_every must be >= 0 and train.eval_episodes >= 1")
-
-
-@dataclass(frozen=True)
-class OnPolicyEvalConfig:
-    """The final held-out evaluation (greedy and sampled)."""
-
-    episodes: int = 100
-    """Maps of the final evaluation."""
-    seed: int = 1
-    """Base seed of its odd stream (`eval_seeds`)."""
-
-    def __post_init__(self) -> None:
-        if self.episodes < 1 or self.seed < 0:
-            raise ConfigError("eval.episodes must be >= 1 and eval.seed >= 0")
-
-
-@dataclass(frozen=True)
-class OnPolicyRunConfig:
-    """A full on-policy run: environment, learner, schedule, evaluation."""
-
-    env: EnvConfig = field(default_factory=EnvConfig)
-    """The coverage environment."""
-    algo: PPOConfig = field(default_factory=PPOConfig)
-    """The PPO learner (`name: mappo | ippo`)."""
-    train: OnPolicyTrainConfig = field(default_factory=OnPolicyTrainConfig)
-    """Schedule and resources."""
-    eval: OnPolicyEvalConfig = field(default_factory=OnPolicyEvalConfig)
-    """Final held-out evaluation."""
-
-
-def load_run_config(path: str | Path | None, overrides: Sequence[str] = ()) -> OnPolicyRunConfig:
-    """Read a YAML run config and apply ``key.sub=value`` overrides (unknown keys raise)."""
-    data = {} if path is None else load_yaml(path)
-    return from_dict(OnPolicyRunConfig, apply_overrides(data, list(overrides)), where="config")
+load_run_config = load_experiment_config
+"""Kept for the on-policy command line's callers: configs are `ExperimentConfig`s."""
 
 
 # ------------------------------------------------------------------ collection
@@ -175,130 +133,292 @@ def _coverage(report: dict[str, Any]) -> dict[str, Any]:
 
 
 # ------------------------------------------------------------------ the loop
-def train(
-    cfg: OnPolicyRunConfig, out_dir: str | Path, progress: bool = True, save: bool = True
+def _budget_fraction(config: ExperimentConfig, updates_done: int, wall: float, cpu: float) -> float:
+    """How much of the schedule is spent: env steps, or a wall / CPU budget if it binds first."""
+    tc = config.train
+    frac = updates_done / config.algo.updates
+    if tc.max_minutes is not None:
+        frac = max(frac, wall / (60 * tc.max_minutes))
+    if tc.max_cpu_minutes is not None:
+        frac = max(frac, cpu / (60 * tc.max_cpu_minutes))
+    return frac
+
+
+def _payload(
+    config: ExperimentConfig, learner: PPOLearner, col: Collector, state: dict[str, Any]
 ) -> dict[str, Any]:
-    """Train, evaluate and write the run folder; returns the summary dict."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    if cfg.train.torch_threads:
-        torch.set_num_threads(cfg.train.torch_threads)
-    c = cfg.algo
-    learner = make_ppo(c, cfg.env, seed=cfg.train.seed)
-    col = make_collector(learner, cfg.env, c.num_envs, cfg.train.seed)
+    return {
+        "config": config.to_dict(),
+        "learner": learner.state_dict(),
+        "collector": {
+            "core": col.core.state_dict(),
+            "obs": col.obs,
+            "hidden": col.hidden,
+            "episode_coverage": list(col.episode_coverage),
+            "episode_return": list(col.episode_return),
+            "running_return": None if col.running_return is None else col.running_return.copy(),
+        },
+        "trainer": dict(state),
+        "rng": {"torch": torch.get_rng_state()},
+    }
+
+
+def _restore(
+    path: Path, config: ExperimentConfig, learner: PPOLearner, col: Collector
+) -> dict[str, Any]:
+    """Load `last.pt` into `learner` and `col`; returns the trainer state."""
+    data = read_checkpoint(path)
+    diffs = config_differences(data["config_obj"], config)
+    if diffs:
+        raise CheckpointError(
+            f"checkpoint {data['path']} was written for another config; differing keys: {diffs}"
+        )
+    if data.get("trainer") is None or data.get("collector") is None:
+        raise CheckpointError(f"checkpoint {data['path']} has no training state to resume")
+    load_learner_state(learner, data["learner"], data["path"])
+    try:
+        c = data["collector"]
+        col.core.load_state_dict(c["core"])
+        col.obs, col.hidden = c["obs"], c["hidden"]
+        col.episode_coverage = list(c["episode_coverage"])
+        col.episode_return = list(c["episode_return"])
+        col.running_return = c["running_return"]
+        torch.set_rng_state(data["rng"]["torch"])
+    except (KeyError, ValueError, RuntimeError, TypeError) as err:
+        raise CheckpointError(f"checkpoint {data['path']} does not match this run: {err}") from err
+    state: dict[str, Any] = data["trainer"]
+    return state
+
+
+def train(
+    config: ExperimentConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    episodes: int | None = None,
+    progress: bool = True,
+    tensorboard: bool = True,
+    final_eval: bool = True,
+    stop_after_updates: int | None = None,
+) -> dict[str, Any]:
+    """Train an on-policy learner in run folder `out_dir` (see the module docstring).
+
+    Args:
+        config: the experiment config; `config.algo` must be a `PPOConfig`.
+        out_dir: run folder (created). A folder that already holds `last.pt` needs `resume`.
+        resume: continue from `out_dir/last.pt` (same config except `train.episodes`,
+            `train.device`, `train.torch_threads`).
+        episodes: sets `algo.total_env_steps` to `episodes * env.max_steps` (episodes of
+            full length summed over the envs; the schedule counts env steps).
+        progress: tqdm progress bar (training coverage, last greedy check, entropy).
+        tensorboard: write TensorBoard events beside the CSVs.
+        final_eval: greedy + sampled evaluation at the end (`final_eval.json`).
+        stop_after_updates: stop (writing `last.pt`) once this many updates are done, as an
+            interrupted run would; the schedule stays the full one.
+
+    Returns:
+        The summary dict (also `summary.json`): `run_dir`, `episodes`, `env_steps`,
+        `updates`, `best_eval_coverage`, `final_eval` (greedy evaluate_policy object or
+        None), `greedy` / `sampled` figures, timings and throughput, `machine`.
+
+    Raises:
+        NonFiniteLossError: a loss became NaN/inf (the message names it).
+        CheckpointError: `resume` with a missing/corrupt/mismatched checkpoint.
+        FileExistsError: `out_dir` holds a run and `resume` is False.
+    """
+    if not isinstance(config.algo, PPOConfig):
+        raise ConfigError(
+            f"algo.name {config.algo.name!r} is not an on-policy learner; the on-policy loop "
+            f"trains PPO learners (mappo, ippo)"
+        )
+    if config.train.device != "cpu":
+        raise ConfigError("train.device: the on-policy learners run on the CPU only")
+    if episodes is not None:
+        total = int(episodes) * config.env.max_steps
+        config = config.replace(algo=replace(config.algo, total_env_steps=total))
+    run = Path(out_dir)
+    last = run / "last.pt"
+    if not resume and last.exists():
+        raise FileExistsError(f"{run} already holds a run (last.pt); use resume or a new --out")
+    run.mkdir(parents=True, exist_ok=True)
+    tc, c = config.train, config.algo
+    if tc.torch_threads:
+        torch.set_num_threads(tc.torch_threads)
+    learner: PPOLearner = build_learner(config)
+    col = make_collector(learner, config.env, c.num_envs, tc.seed)
     buf = make_buffer(learner, c)
+    state: dict[str, Any] = {
+        "next_eval": tc.eval_every if tc.eval_every else math.inf,
+        "next_ckpt": tc.checkpoint_every,
+        "best_eval": -math.inf,
+        "wall_s": 0.0,
+        "cpu_s": 0.0,
+        "collect_s": 0.0,
+        "update_s": 0.0,
+        "eval_s": 0.0,
+        "last_greedy": float("nan"),
+    }
+    if resume:
+        state.update(_restore(last, config, learner, col))
+    n_ep0 = len(col.episode_coverage)
+    logger = MetricsLogger(
+        run,
+        tensorboard=tensorboard,
+        resume_at={"episodes": n_ep0, "updates": learner.updates_done, "eval": n_ep0}
+        if resume
+        else None,
+    )
+    save_experiment_config(config, run / "config.yaml")
+    eval_seed = tc.eval_seed if tc.eval_seed is not None else config.eval.seed
+    timed = tc.max_minutes is not None or tc.max_cpu_minutes is not None
     load0 = os.getloadavg()
     t0, cpu0 = time.perf_counter(), time.process_time()
+    wall0, cpuacc0 = float(state["wall_s"]), float(state["cpu_s"])
 
-    def progress_now(updates_done: int) -> float:
-        frac = updates_done / c.updates
-        if cfg.train.max_minutes is not None:
-            frac = max(frac, (time.perf_counter() - t0) / (60 * cfg.train.max_minutes))
-        if cfg.train.max_cpu_minutes is not None:
-            frac = max(frac, (time.process_time() - cpu0) / (60 * cfg.train.max_cpu_minutes))
-        return frac
+    def spent() -> tuple[float, float]:
+        return wall0 + time.perf_counter() - t0, cpuacc0 + time.process_time() - cpu0
 
-    t_collect = t_update = t_eval = 0.0
-    curve: list[dict[str, float]] = []
+    def save(name: str) -> None:
+        state["wall_s"], state["cpu_s"] = spent()
+        write_checkpoint(run / name, _payload(config, learner, col, state))
+
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=c.updates, unit="upd", desc=f"{c.name}", file=sys.stderr)
+        bar = tqdm(total=c.updates, initial=learner.updates_done, unit="rollout", desc=c.name,
+                   file=sys.stderr, dynamic_ncols=True)  # fmt: skip
+    steps_start = learner.env_steps
     stopped_early = False
-    rows: list[dict[str, float]] = []
-    timed = cfg.train.max_minutes is not None or cfg.train.max_cpu_minutes is not None
-    for u in range(c.updates):
-        ta = time.perf_counter()
-        collect(learner, col, buf)
-        tb = time.perf_counter()
-        metrics = learner.update(buf, progress_now(u) if timed else None)
-        tc = time.perf_counter()
-        t_collect += tb - ta
-        t_update += tc - tb
-        n_ep = len(col.episode_coverage)
-        cov = float(np.mean(col.episode_coverage[-200:])) * 100 if n_ep else float("nan")
-        row = {
-            "update": u + 1,
-            "env_steps": learner.env_steps,
-            "seconds": tc - t0,
-            "cpu_seconds": time.process_time() - cpu0,
-            "episodes": n_ep,
-            "train_coverage_pct": cov,
-            **metrics,
-        }
-        rows.append(row)
-        _append_csv(out / "updates.csv", row)
-        if cfg.train.eval_every and ((u + 1) % cfg.train.eval_every == 0 or u + 1 == c.updates):
-            te = time.perf_counter()
-            rep = evaluate_policy(
-                learner.policy(greedy=True),
-                cfg.env,
-                cfg.train.eval_episodes,
-                seed=cfg.train.eval_seed,
+    try:
+        while learner.updates_done < c.updates:
+            if stop_after_updates is not None and learner.updates_done >= stop_after_updates:
+                break
+            ta = time.perf_counter()
+            collect(learner, col, buf)
+            tb = time.perf_counter()
+            frac = _budget_fraction(config, learner.updates_done, *spent()) if timed else None
+            metrics = learner.update(buf, frac)
+            tcol = time.perf_counter()
+            state["collect_s"] += tb - ta
+            state["update_s"] += tcol - tb
+            for i in range(n_ep0, len(col.episode_coverage)):
+                logger.log(
+                    "episodes",
+                    {
+                        "episode": i + 1,
+                        "env_steps": learner.env_steps,
+                        "updates": learner.updates_done,
+                        "coverage": col.episode_coverage[i],
+                        "return": col.episode_return[i],
+                    },
+                )
+            n_ep0 = n_ep = len(col.episode_coverage)
+            cov = float(np.mean(col.episode_coverage[-200:])) * 100 if n_ep else float("nan")
+            wall, cpu = spent()
+            logger.log(
+                "updates",
+                {
+                    "update": learner.updates_done,
+                    "env_steps": learner.env_steps,
+                    "episode": n_ep,
+                    "seconds": wall,
+                    "cpu_seconds": cpu,
+                    "train_coverage_pct": cov,
+                    **metrics,
+                },
             )
-            t_eval += time.perf_counter() - te
-            g = rep["summary"]["coverage_pct"]["mean"]
-            point = {
-                "update": u + 1,
-                "env_steps": learner.env_steps,
-                "seconds": time.perf_counter() - t0,
-                "greedy_coverage_pct": g,
-            }
-            curve.append(point)
-            _append_csv(out / "eval.csv", point)
+            if n_ep >= state["next_eval"] or (tc.eval_every and learner.updates_done == c.updates):
+                te = time.perf_counter()
+                rep = evaluate_policy(learner.policy(greedy=True), config.env, tc.eval_episodes,
+                                      seed=eval_seed, progress=False)  # fmt: skip
+                state["eval_s"] += time.perf_counter() - te
+                g = float(rep["summary"]["coverage_pct"]["mean"])
+                state["last_greedy"] = g
+                logger.log(
+                    "eval",
+                    {
+                        "episode": n_ep,
+                        "update": learner.updates_done,
+                        "env_steps": learner.env_steps,
+                        "coverage_pct": g,
+                        "return": float(rep["summary"]["return"]["mean"]),
+                    },
+                )
+                if g > state["best_eval"]:
+                    state["best_eval"] = g
+                    save("best.pt")
+                while state["next_eval"] <= n_ep:
+                    state["next_eval"] += tc.eval_every
+            done = learner.updates_done == c.updates
+            budget_out = timed and _budget_fraction(config, learner.updates_done, wall, cpu) >= 1
+            if n_ep >= state["next_ckpt"] or done or budget_out:
+                save("last.pt")
+                while state["next_ckpt"] <= n_ep:
+                    state["next_ckpt"] += tc.checkpoint_every
+            if bar is not None:
+                last_g = state["last_greedy"]
+                bar.set_postfix(cov=f"{cov:.1f}%", greedy="-" if math.isnan(last_g) else
+                                f"{last_g:.1f}%", ent=f"{metrics['entropy']:.2f}")  # fmt: skip
+                bar.update(1)
+            if budget_out:
+                stopped_early = not done
+                break
+        if stop_after_updates is not None and learner.updates_done < c.updates:
+            save("last.pt")
+    finally:
         if bar is not None:
-            bar.set_postfix(
-                cov=f"{cov:.1f}",
-                greedy=f"{curve[-1]['greedy_coverage_pct']:.1f}" if curve else "-",
-                ent=f"{metrics['entropy']:.2f}",
-            )
-            bar.update(1)
-        if timed and progress_now(u + 1) >= 1.0:
-            stopped_early = u + 1 < c.updates
-            break
-    if bar is not None:
-        bar.close()
-    train_s = time.perf_counter() - t0
-    train_cpu_s = time.process_time() - cpu0
+            bar.close()
+        logger.flush()
+        logger.close()
+    wall, cpu = spent()
     load1 = os.getloadavg()
-    if save:
-        write_checkpoint(
-            out / "last.pt", {"learner": learner.state_dict(), "run_config": to_dict(cfg)}
-        )
+    plot_training_curves(run)
+    finished = learner.updates_done == c.updates or stopped_early
+    greedy = sampled = None
     te = time.perf_counter()
-    greedy = evaluate_policy(
-        learner.policy(greedy=True), cfg.env, cfg.eval.episodes, seed=cfg.eval.seed
-    )
-    sampled = evaluate_policy(
-        learner.policy(greedy=False, seed=cfg.eval.seed),
-        cfg.env,
-        cfg.eval.episodes,
-        seed=cfg.eval.seed,
-    )
+    if final_eval and finished:
+        best = run / "best.pt"
+        g_pol = load_policy(best)[0] if best.exists() else learner.policy(greedy=True)
+        s_pol = load_policy(best, greedy=False)[0] if best.exists() else learner.policy(False)
+        if hasattr(s_pol, "gen"):
+            s_pol.gen.manual_seed(config.eval.seed)
+        greedy = evaluate_policy(g_pol, config.env, config.eval.episodes, seed=config.eval.seed,
+                                 progress=False, policy_name=g_pol.name)  # fmt: skip
+        sampled = evaluate_policy(s_pol, config.env, config.eval.episodes, seed=config.eval.seed,
+                                  progress=False, policy_name=s_pol.name)  # fmt: skip
+        write_json_atomic(
+            run / "final_eval.json", greedy, default=float, allow_nan=True, newline=False
+        )
     final_eval_s = time.perf_counter() - te
-    summary = {
+    steps = learner.env_steps - steps_start
+    summary: dict[str, Any] = {
+        "run_dir": str(run),
         "algo": c.name,
-        "config": to_dict(cfg),
-        "seed": cfg.train.seed,
-        "greedy": _coverage(greedy),
-        "sampled": _coverage(sampled),
-        "eval": {"episodes": cfg.eval.episodes, "seed": cfg.eval.seed},
-        "train_seconds": train_s,
-        "train_cpu_seconds": train_cpu_s,
-        "collect_seconds": t_collect,
-        "update_seconds": t_update,
-        "progress_eval_seconds": t_eval,
-        "final_eval_seconds": final_eval_s,
+        "config": config.to_dict(),
+        "seed": tc.seed,
+        "episodes": len(col.episode_coverage),
         "env_steps": learner.env_steps,
         "updates": learner.updates_done,
+        "best_eval_coverage": None if state["best_eval"] == -math.inf else state["best_eval"],
+        "final_eval": greedy,
+        "greedy": None if greedy is None else _coverage(greedy),
+        "sampled": None if sampled is None else _coverage(sampled),
+        "eval": {"episodes": config.eval.episodes, "seed": config.eval.seed},
+        "wall_s": wall,
+        "train_seconds": wall,
+        "train_cpu_seconds": cpu,
+        "collect_seconds": state["collect_s"],
+        "update_seconds": state["update_s"],
+        "progress_eval_seconds": state["eval_s"],
+        "final_eval_seconds": final_eval_s,
         "stopped_early": stopped_early,
-        "env_steps_per_s": learner.env_steps / train_s,
-        "env_steps_per_cpu_s": learner.env_steps / train_cpu_s,
-        "collect_env_steps_per_s": learner.env_steps / max(t_collect, 1e-9),
-        "train_episodes": len(col.episode_coverage),
-        "final_train_coverage_pct": rows[-1]["train_coverage_pct"] if rows else None,
-        "progress_curve": curve,
+        "env_steps_per_s": learner.env_steps / max(wall, 1e-9),
+        "env_steps_per_cpu_s": learner.env_steps / max(cpu, 1e-9),
+        "collect_env_steps_per_s": learner.env_steps / max(state["collect_s"], 1e-9),
+        "env_steps_this_session": steps,
+        "final_train_coverage_pct": float(np.mean(col.episode_coverage[-200:])) * 100
+        if col.episode_coverage
+        else None,
         "machine": {
             "cpus": os.cpu_count(),
             "platform": platform.platform(),
@@ -307,34 +427,26 @@ def train(
             "torch_threads": torch.get_num_threads(),
         },
     }
-    write_json_atomic(out / "summary.json", summary)
+    write_json_atomic(run / "summary.json", summary, default=float, allow_nan=True)
     return summary
-
-
-def _append_csv(path: Path, row: dict[str, float]) -> None:
-    new = not path.is_file()
-    with path.open("a") as f:
-        if new:
-            f.write(",".join(row) + "\n")
-        f.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in row.values()))
-        f.write("\n")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Command line: train one run (see the module docstring)."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     p.add_argument("--config", required=True)
     p.add_argument("--out", required=True, help="run folder (e.g. runs/mappo_w9)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--summary", help="also copy the summary JSON here (e.g. results/ppo/...)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    cfg = load_run_config(args.config, args.set)
+    cfg = load_experiment_config(args.config, args.set)
     summary = train(cfg, args.out, progress=not args.no_progress)
     summary["command"] = " ".join(["python -m covermarl.training.on_policy", *sys.argv[1:]])
     summary["config_file"] = args.config
     if args.summary:
-        write_json_atomic(args.summary, summary)
+        brief = {k: v for k, v in summary.items() if k != "final_eval"}
+        write_json_atomic(args.summary, brief, default=float, allow_nan=True)
     g, s = summary["greedy"]["coverage_pct"], summary["sampled"]["coverage_pct"]
     print(
         f"greedy {g['mean']:.2f} {g['ci95']} sampled {s['mean']:.2f} {s['ci95']} "

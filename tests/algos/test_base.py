@@ -28,8 +28,9 @@ def test_registry_maps_names_to_learners_with_their_config_class() -> None:
     assert LEARNERS["maddpg"] is MADDPG and DEFAULT_LEARNER == "maddpg"
     for name, cls in LEARNERS.items():
         assert cls.name == name
-        assert algo_config_class(name)().name == name  # type: ignore[call-arg]
-    with pytest.raises(ConfigError, match="'nope' is not a learner; known: \\['maddpg'"):
+        # one config class may serve several names (mappo / ippo): `name` picks the variant
+        assert algo_config_class(name)(name=name).name == name  # type: ignore[call-arg]
+    with pytest.raises(ConfigError, match=r"'nope' is not a learner; known: .*'maddpg'"):
         learner_class("nope")
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from covermarl.algos import LEARNERS, algo_config_class
 from covermarl.algos.base import Learner
 from covermarl.algos.ppo import PPOConfig, PPOLearner, make_ppo
 from covermarl.config_io import ConfigError
@@ -17,13 +18,8 @@ from covermarl.env.core import CoverageCore
 from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.models.ppo_nets import PPOActor
 from covermarl.planners import make_planner
-from covermarl.training.on_policy import (
-    OnPolicyRunConfig,
-    OnPolicyTrainConfig,
-    collect,
-    make_buffer,
-    make_collector,
-)
+from covermarl.training.config import ExperimentConfig, TrainConfig
+from covermarl.training.on_policy import collect, make_buffer, make_collector
 
 SMALL = EnvConfig(height=5, width=5, n_static_obstacles=3, n_agents=2, max_steps=20, window=3)
 
@@ -179,10 +175,12 @@ def test_same_seed_gives_the_same_training_run(changes: dict[str, object]) -> No
 
 
 def test_run_config_sections_are_typed_and_the_learner_meets_the_protocol() -> None:
-    cfg = OnPolicyRunConfig()
-    assert isinstance(cfg.algo, PPOConfig) and isinstance(cfg.train, OnPolicyTrainConfig)
+    cfg = ExperimentConfig.from_dict({"algo": {"name": "mappo"}})
+    assert isinstance(cfg.algo, PPOConfig) and isinstance(cfg.train, TrainConfig)
     assert dataclasses.is_dataclass(cfg.eval)
-    learner = PPOLearner.from_config(cfg)
+    for name in ("mappo", "ippo"):  # registered; `algo.name` picks the value input
+        assert issubclass(LEARNERS[name], PPOLearner) and algo_config_class(name) is PPOConfig
+    learner = LEARNERS["mappo"].from_config(cfg)
     assert isinstance(learner, Learner) and learner.on_policy and learner.updates == 0
     assert learner.name == "mappo"
     ippo = PPOLearner.from_config(dataclasses.replace(cfg, algo=PPOConfig(name="ippo")))

@@ -24,14 +24,15 @@ PEERS = configs_dir() / "peers"
 
 
 def _off_policy(path: Path) -> bool:
-    """MADDPG configs; MAPPO / IPPO ones load in tests/training/test_on_policy.py."""
+    """MADDPG configs (the paper's values below); MAPPO / IPPO ones load here too and carry
+    their own checks in tests/training/test_on_policy.py."""
     return load_yaml(path).get("algo", {}).get("name", "maddpg") == "maddpg"
 
 
 ALL_YAML = sorted(
     p
     for p in configs_dir().rglob("*.yaml")
-    if p.parent.name not in ("maps", "layouts") and PEERS not in p.parents and _off_policy(p)
+    if p.parent.name not in ("maps", "layouts") and PEERS not in p.parents
 )
 PAPER = configs_dir() / "paper"
 
@@ -42,6 +43,7 @@ def test_there_are_configs() -> None:
         for w in windows:
             assert f"paper/maddpg_pil_{size}_w{w}.yaml" in names
             assert f"paper/ours_etr_{size}_w{w}.yaml" in names
+            assert f"paper/mappo_etr_{size}_w{w}.yaml" in names
     assert "default.yaml" in names
     assert len(list((PAPER / "ablations").glob("*.yaml"))) == 4
 

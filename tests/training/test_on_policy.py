@@ -5,11 +5,16 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from unittest import mock
 
 import pytest
+import torch
 
+from covermarl.algos import ppo as ppo_mod
+from covermarl.algos.base import NonFiniteLossError
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
-from covermarl.training.on_policy import load_run_config, main
+from covermarl.training.logger import read_csv
+from covermarl.training.on_policy import load_run_config, main, train
 
 ON_POLICY = [
     p
@@ -36,12 +41,14 @@ def test_every_on_policy_yaml_loads_with_nothing_dropped(path: Path) -> None:
     assert cfg.env.max_steps == (90 if small else 140)
     assert cfg.env.observation == "etr"
     assert (cfg.eval.episodes, cfg.eval.seed) == (100, 1)
-    assert cfg.train.eval_seed != cfg.eval.seed  # progress checks never see the final maps
+    assert cfg.train.eval_seed is not None and cfg.train.eval_seed != cfg.eval.seed
 
 
 def test_bad_run_configs_raise() -> None:
     with pytest.raises(ConfigError, match="unknown key"):
         load_run_config(None, ["algo.nope=1"])
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_run_config(None, ["algo.name=mappo", "train.rollouts=3"])
     with pytest.raises(ConfigError, match=r"train\.max_cpu_minutes"):
         load_run_config(None, ["train.max_cpu_minutes=0"])
     with pytest.raises(ConfigError, match=r"algo\.name"):
@@ -88,3 +95,70 @@ def test_a_tiny_run_writes_its_summary(tmp_path: Path) -> None:
     assert (out / "updates.csv").is_file() and (out / "eval.csv").is_file()
     assert (out / "last.pt").is_file()
     assert summary["train_cpu_seconds"] > 0
+
+
+TINY = [
+    "algo.name=mappo",
+    "env.height=5",
+    "env.width=5",
+    "env.n_static_obstacles=2",
+    "env.n_agents=2",
+    "env.max_steps=12",
+    "env.window=3",
+    "env.n_dynamic_obstacles=0",
+    "algo.num_envs=8",
+    "algo.rollout_length=8",
+    "algo.total_env_steps=256",
+    "algo.minibatches=2",
+    "algo.hidden=16",
+    "algo.critic_hidden=16",
+    "train.eval_every=5",
+    "train.eval_episodes=4",
+    "train.checkpoint_every=1000",
+    "eval.episodes=4",
+]
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    state = torch.load(path, weights_only=False)["learner"]
+    out = {f"actors.{k}": v for k, v in state["actors"].items()}
+    out.update({f"critics.{k}": v for k, v in state["critics"].items()})
+    return out
+
+
+def test_resume_at_a_rollout_boundary_is_bit_identical(tmp_path: Path) -> None:
+    cfg = load_run_config(None, TINY)
+    assert cfg.algo.updates == 4
+    full = train(cfg, tmp_path / "full", progress=False, tensorboard=False, final_eval=False)
+    half = train(cfg, tmp_path / "half", progress=False, tensorboard=False, final_eval=False,
+                 stop_after_updates=2)  # fmt: skip
+    assert half["updates"] == 2
+    with pytest.raises(FileExistsError):
+        train(cfg, tmp_path / "half", progress=False, tensorboard=False)
+    rest = train(cfg, tmp_path / "half", resume=True, progress=False, tensorboard=False,
+                 final_eval=False)  # fmt: skip
+    assert rest["updates"] == full["updates"] == 4
+    assert rest["env_steps"] == full["env_steps"] == 256
+    a, b = _weights(tmp_path / "full" / "last.pt"), _weights(tmp_path / "half" / "last.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # the logs continue where the first half stopped: same episodes, same losses
+    fa = read_csv(tmp_path / "full" / "episodes.csv")
+    fb = read_csv(tmp_path / "half" / "episodes.csv")
+    assert [r["coverage"] for r in fa] == [r["coverage"] for r in fb]
+    ua = read_csv(tmp_path / "full" / "updates.csv")
+    ub = read_csv(tmp_path / "half" / "updates.csv")
+    assert [r["loss_policy"] for r in ua] == [r["loss_policy"] for r in ub]
+    assert rest["best_eval_coverage"] == full["best_eval_coverage"]
+
+
+def test_a_nan_loss_stops_the_run_naming_it_and_keeps_last_pt(tmp_path: Path) -> None:
+    cfg = load_run_config(None, [*TINY, "train.checkpoint_every=1"])
+    train(cfg, tmp_path / "r", progress=False, tensorboard=False, final_eval=False,
+          stop_after_updates=1)  # fmt: skip
+    before = (tmp_path / "r" / "last.pt").read_bytes()
+    nan_value = mock.patch.object(
+        ppo_mod.ops, "value_loss", lambda *a, **k: torch.tensor(float("nan"))
+    )
+    with nan_value, pytest.raises(NonFiniteLossError, match="non-finite value loss"):
+        train(cfg, tmp_path / "r", resume=True, progress=False, tensorboard=False)
+    assert (tmp_path / "r" / "last.pt").read_bytes() == before
