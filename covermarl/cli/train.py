@@ -1,4 +1,6 @@
-"""`covermarl train`: train a learner from a YAML config (`covermarl.training.off_policy`)."""
+"""`covermarl train`: train a learner from a YAML config; the learner's `on_policy` picks the
+loop (`covermarl.training.off_policy` for MADDPG, `covermarl.training.on_policy` for MAPPO /
+IPPO). Both write the same kind of run folder and resume from its `last.pt`."""
 
 from __future__ import annotations
 
@@ -6,10 +8,11 @@ import argparse
 import json
 from pathlib import Path
 
+from covermarl.algos import learner_class
 from covermarl.checks import input_file, output_dir, positive_int
 from covermarl.errors import UsageError
+from covermarl.training import off_policy, on_policy
 from covermarl.training.config import load_experiment_config
-from covermarl.training.off_policy import train
 
 __all__ = ["add_arguments", "run"]
 
@@ -17,7 +20,10 @@ __all__ = ["add_arguments", "run"]
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`covermarl train` options."""
     parser.add_argument("--config", help="experiment YAML (default: DIR/config.yaml on --resume)")
-    parser.add_argument("--episodes", type=positive_int, help="override train.episodes")
+    parser.add_argument(
+        "--episodes", type=positive_int,
+        help="override train.episodes (on-policy: algo.total_env_steps = N x env.max_steps)",
+    )  # fmt: skip
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a config value, e.g. --set algo.share_parameters=true (repeatable)",
@@ -50,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     output_dir(out, "--resume" if args.resume else "--out")
     try:
         config = load_experiment_config(cfg_path, overrides)
-        summary = train(
+        loop = on_policy if learner_class(config.algo.name).on_policy else off_policy
+        summary = loop.train(
             config,
             out,
             resume=bool(args.resume),
@@ -60,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         )
     except FileExistsError as err:  # raced with another writer since the check above
         raise UsageError(str(err)) from err
-    brief = {k: v for k, v in summary.items() if k != "final_eval"}
+    brief = {k: v for k, v in summary.items() if k not in ("final_eval", "config")}
     if summary["final_eval"] is not None:
         brief["final_coverage_pct"] = summary["final_eval"]["summary"]["coverage_pct"]["mean"]
     print(json.dumps(brief, indent=2, default=float))
