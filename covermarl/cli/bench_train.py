@@ -1,21 +1,35 @@
 """`covermarl bench train`: env steps/s and updates/s of training (see
-`covermarl.training.bench`), optionally per update stage and against the naive reference."""
+`covermarl.training.bench`), optionally per update stage and against the naive reference.
+
+One off-policy `--config`: its per-agent and shared variants (the original report). An
+on-policy config (MAPPO / IPPO), or several `--config`s: collection and end-to-end training
+env steps/s of each config as written, measured one after the other in this process, and,
+when both kinds are given, the on-policy / off-policy ratios of the first of each kind."""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+from typing import Any
 
+from covermarl.algos import learner_class
 from covermarl.checks import input_file, positive_int
-from covermarl.training.bench import bench_train
-from covermarl.training.config import load_experiment_config
+from covermarl.training.bench import bench_on_policy, bench_train
+from covermarl.training.config import ExperimentConfig, load_experiment_config
 
 __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`covermarl bench train` options."""
-    parser.add_argument("--config", required=True, help="experiment YAML")
+    parser.add_argument(
+        "--config", required=True, action="append",
+        help="experiment YAML; repeat to compare configs in one run (e.g. MAPPO and MADDPG)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rollouts", type=positive_int, default=3, help="rollouts to time (on-policy configs)"
+    )
     parser.add_argument("--updates", type=positive_int, default=200, help="updates to time")
     parser.add_argument("--steps", type=positive_int, default=200, help="batched env steps to time")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -30,25 +44,85 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print JSON only")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Entry point of `covermarl bench train`."""
-    input_file(args.config, "--config")
-    overrides = list(args.overrides)
-    if args.device:
-        overrides.append(f"train.device={args.device}")
-    config = load_experiment_config(args.config, overrides)
+def _set_threads(config: ExperimentConfig) -> None:
     if config.train.torch_threads:
         import torch
 
         torch.set_num_threads(config.train.torch_threads)
+
+
+def _compare(args: argparse.Namespace, configs: list[tuple[str, ExperimentConfig]]) -> int:
+    """Each config as written: collection and end-to-end training env steps/s."""
+    load0 = os.getloadavg()
+    rows: list[dict[str, Any]] = []
+    for path, config in configs:
+        _set_threads(config)
+        if learner_class(config.algo.name).on_policy:
+            row = bench_on_policy(config, args.rollouts)
+        else:
+            variant = "shared" if config.algo.share_parameters else "per_agent"
+            res = bench_train(config, args.updates, args.steps, (variant,))
+            v = res["variants"][variant]
+            row = {
+                "learner": config.algo.name,
+                "variant": variant,
+                "num_envs": res["num_envs"],
+                "updates_per_step": res["updates_per_step"],
+                "torch_threads": res["torch_threads"],
+                "collect_env_steps_per_s": v["env_steps_per_s"],
+                "train_env_steps_per_s": v["train_env_steps_per_s"],
+                "update_s": v["update_s"],
+            }
+        rows.append({"config": path, "on_policy": learner_class(config.algo.name).on_policy,
+                     **row})  # fmt: skip
+    out: dict[str, Any] = {"configs": rows}
+    on = [r for r in rows if r["on_policy"]]
+    off = [r for r in rows if not r["on_policy"]]
+    if on and off:
+        out["ratios"] = {
+            key: on[0][key] / off[0][key]
+            for key in ("collect_env_steps_per_s", "train_env_steps_per_s")
+        }
+    out["machine"] = {"cpus": os.cpu_count(), "loadavg_start": load0,
+                      "loadavg_end": os.getloadavg()}  # fmt: skip
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for r in rows:
+        print(
+            f"{r['config']} ({r['learner']}): collection {r['collect_env_steps_per_s']:.0f} "
+            f"env steps/s, training end to end {r['train_env_steps_per_s']:.0f} env steps/s"
+        )
+    if "ratios" in out:
+        q = out["ratios"]
+        print(
+            f"on-policy / off-policy: collection {q['collect_env_steps_per_s']:.1f}x, "
+            f"training {q['train_env_steps_per_s']:.1f}x"
+        )
+    print(f"load average {load0[0]:.1f} -> {out['machine']['loadavg_end'][0]:.1f}")
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Entry point of `covermarl bench train`."""
+    for path in args.config:
+        input_file(path, "--config")
+    overrides = list(args.overrides)
+    if args.device:
+        overrides.append(f"train.device={args.device}")
+    configs = [(path, load_experiment_config(path, overrides)) for path in args.config]
+    if len(configs) > 1 or learner_class(configs[0][1].algo.name).on_policy:
+        return _compare(args, configs)
+    config = configs[0][1]
+    _set_threads(config)
     variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
     res = bench_train(config, args.updates, args.steps, variants, args.stages, args.naive)
-    res["config"] = str(args.config)
+    res["config"] = str(args.config[0])
     if args.json:
         print(json.dumps(res, indent=2))
         return 0
     print(
-        f"{args.config}: E={res['num_envs']}, updates/step={res['updates_per_step']}, "
+        f"{args.config[0]}: E={res['num_envs']}, updates/step={res['updates_per_step']}, "
         f"threads={res['torch_threads']}, precision={res['precision']}"
     )
     for name, v in res["variants"].items():

@@ -20,8 +20,17 @@ and with shared networks (`true`), in the same process (`--variants` picks):
   timing; its seconds per update are averaged) and `naive_ratio = naive_s / update_s`, so
   the comparison is made within one run on a machine whose load changes.
 
+Each variant also gets `train_env_steps_per_s`, end-to-end training env steps/s (collection
+plus `train.updates_per_step` updates per batched step, from the two timed rates:
+`E / (E / env_steps_per_s + updates_per_step * update_s)`; evaluation and logging excluded).
+
 JSON (`--json`): `{"config", "num_envs", "updates_per_step", "episodes", "torch_threads",
 "precision", "variants": {"per_agent": {...}, "shared": {...}}}`.
+
+On-policy learners (MAPPO / IPPO) are timed by `bench_on_policy`: `--rollouts` rollouts of
+the config's `algo.num_envs` x `algo.rollout_length` after one untimed rollout + update;
+`collect_env_steps_per_s` = env steps / collection seconds, `train_env_steps_per_s` = env
+steps / (collection + update seconds), `update_s` seconds per rollout's update (all epochs).
 """
 
 from __future__ import annotations
@@ -39,7 +48,7 @@ import numpy as np
 from covermarl.policy import random_allowed_actions
 from covermarl.training.config import ExperimentConfig
 
-__all__ = ["bench_train", "run_naive"]
+__all__ = ["bench_on_policy", "bench_train", "run_naive"]
 
 
 def run_naive(path: str, config: ExperimentConfig, reps: int = 3) -> float:
@@ -110,8 +119,10 @@ def _bench_variant(
             out["stages_ms"] = {k: 1e3 * v / updates for k, v in totals.items()}
         expected_updates = tr.expected_updates()
     total = config.train.episodes * config.env.max_steps
+    e = config.train.num_envs
     out.update(
         env_steps_per_s=env_sps,
+        train_env_steps_per_s=e / (e / env_sps + config.train.updates_per_step * update_s),
         updates_per_s=1.0 / update_s,
         update_s=update_s,
         schedule_updates=float(expected_updates),
@@ -150,3 +161,41 @@ def bench_train(
         ref = naive if name == "per_agent" else None
         out["variants"][name] = _bench_variant(cfg, updates, steps, stages, ref)
     return out
+
+
+def bench_on_policy(config: ExperimentConfig, rollouts: int = 3) -> dict[str, Any]:
+    """Collection and end-to-end training env steps/s of an on-policy config (module
+    docstring); the learner and envs are built as `covermarl train` builds them."""
+    import torch
+
+    from covermarl.training.checkpoint import build_learner
+    from covermarl.training.on_policy import collect, make_buffer, make_collector
+
+    c = config.algo
+    learner = build_learner(config)
+    col = make_collector(learner, config.env, c.num_envs, config.train.seed)
+    buf = make_buffer(learner, c)
+    collect(learner, col, buf)  # first rollout and update allocate
+    learner.update(buf)
+    t_collect = t_update = 0.0
+    for _ in range(rollouts):
+        t0 = time.perf_counter()
+        collect(learner, col, buf)
+        t1 = time.perf_counter()
+        learner.update(buf)
+        t2 = time.perf_counter()
+        t_collect += t1 - t0
+        t_update += t2 - t1
+    steps = rollouts * c.num_envs * c.rollout_length
+    return {
+        "learner": c.name,
+        "num_envs": c.num_envs,
+        "rollout_length": c.rollout_length,
+        "rollouts": rollouts,
+        "env_steps": steps,
+        "torch_threads": torch.get_num_threads(),
+        "collect_env_steps_per_s": steps / t_collect,
+        "train_env_steps_per_s": steps / (t_collect + t_update),
+        "update_s": t_update / rollouts,
+        "collect_s": t_collect,
+    }

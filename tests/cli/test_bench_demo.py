@@ -48,6 +48,38 @@ def test_bench_train_cli_json(tmp_path: Path, capsys: pytest.CaptureFixture[str]
         assert {"env_steps_per_s", "updates_per_s"} <= set(out["variants"][name])
 
 
+TINY_PPO = {
+    "env": TINY["env"],
+    "algo": {"name": "mappo", "num_envs": 8, "rollout_length": 8, "total_env_steps": 640,
+             "minibatches": 2, "hidden": 16, "critic_hidden": 16},
+    "train": {"torch_threads": 1},
+}  # fmt: skip
+
+
+def test_bench_train_compares_an_on_policy_and_an_off_policy_config(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ppo, maddpg = tmp_path / "ppo.yaml", tmp_path / "maddpg.yaml"
+    ppo.write_text(yaml.safe_dump(TINY_PPO))
+    maddpg.write_text(yaml.safe_dump(TINY))
+    argv = ["bench", "train", "--config", str(ppo), "--config", str(maddpg), "--rollouts", "2",
+            "--updates", "2", "--steps", "2", "--json"]  # fmt: skip
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    first, second = out["configs"]
+    assert (first["learner"], first["on_policy"], first["env_steps"]) == ("mappo", True, 128)
+    assert (second["learner"], second["on_policy"]) == ("maddpg", False)
+    for row in (first, second):
+        # end to end includes the updates, so it is never faster than collection alone
+        assert 0 < row["train_env_steps_per_s"] <= row["collect_env_steps_per_s"]
+    assert out["ratios"]["train_env_steps_per_s"] == pytest.approx(
+        first["train_env_steps_per_s"] / second["train_env_steps_per_s"]
+    )
+    # one on-policy config alone reports its own figures
+    assert main(["bench", "train", "--config", str(ppo), "--rollouts", "1"]) == 0
+    assert "training end to end" in capsys.readouterr().out
+
+
 def test_bench_train_stages_and_naive_reference(tmp_path: Path) -> None:
     naive = tmp_path / "naive.py"
     naive.write_text("import sys\nassert len(sys.argv) == 6\nprint('0.5')\n")
