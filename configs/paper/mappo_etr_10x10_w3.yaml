@@ -1,7 +1,7 @@
 # MAPPO on the paper's 10x10 setting (Table 1 cell "ETR 3x3" of the 10x10 map): 3 agents,
 # 15 static + 2 dynamic obstacles, 90-step episodes, ETR observations with a 3x3 window.
 # The learner's knobs and why: docs/ppo.md. Trained by
-#   python -m covermarl.training.on_policy --config configs/paper/mappo_etr_10x10_w3.yaml --out runs/X
+#   covermarl train --config configs/paper/mappo_etr_10x10_w3.yaml --out runs/X
 env:
   height: 10
   width: 10
@@ -16,9 +16,9 @@ algo:
   name: mappo
   num_envs: 128
   rollout_length: 64
-  total_env_steps: 1500000
+  total_env_steps: 3000000  # lr and entropy schedules; the CPU budget below usually ends the run first
   epochs: 4
-  minibatches: 4
+  minibatches: 16  # 16 x 4 = 64 gradient steps per rollout: much faster learning per sample than 4 (docs/ppo.md)
   lr: 0.0005
   gamma: 0.99
   gae_lambda: 0.95

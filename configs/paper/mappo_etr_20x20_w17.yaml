@@ -1,7 +1,7 @@
 # MAPPO on the paper's 20x20 setting (Table 1 cell "ETR 17x17"): 5 agents, 40 static +
 # 4 dynamic obstacles, 140-step episodes, ETR observations with a 17x17 window.
 # The learner's knobs and why: docs/ppo.md. Trained by
-#   python -m covermarl.training.on_policy --config configs/paper/mappo_etr_20x20_w17.yaml --out runs/X
+#   covermarl train --config configs/paper/mappo_etr_20x20_w17.yaml --out runs/X
 env:
   height: 20
   width: 20
@@ -16,9 +16,9 @@ algo:
   name: mappo
   num_envs: 64
   rollout_length: 128
-  total_env_steps: 1200000
+  total_env_steps: 3000000  # lr and entropy schedules; the CPU budget below usually ends the run first
   epochs: 4
-  minibatches: 4
+  minibatches: 16  # 16 x 4 = 64 gradient steps per rollout: much faster learning per sample than 4 (docs/ppo.md)
   lr: 0.0005
   gamma: 0.99
   gae_lambda: 0.95
