@@ -219,12 +219,7 @@ class CuriosityModule(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per-sample forward error ``(B,)``, inverse logits ``(B,A)``, action index ``(B,)``."""
         b = grid.shape[0] if grid.dim() > 0 else 0
-        if next_grid.shape != grid.shape or next_vector.shape != vector.shape:
-            raise ValueError(
-                f"next_grid/next_vector shapes {tuple(next_grid.shape)}, "
-                f"{tuple(next_vector.shape)} must equal grid/vector shapes "
-                f"{tuple(grid.shape)}, {tuple(vector.shape)}"
-            )
+        _check_next_shapes(grid, vector, next_grid, next_vector)
         a = self._action_one_hot(action, b)
         phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
         phi, phi_next = phi_all[:b], phi_all[b:]
@@ -296,12 +291,7 @@ class CuriosityModule(nn.Module):
             reward ``(B,)`` (no gradient) and the :class:`CuriosityLoss`.
         """
         b = grid.shape[0]
-        if next_grid.shape != grid.shape or next_vector.shape != vector.shape:
-            raise ValueError(
-                f"next_grid/next_vector shapes {tuple(next_grid.shape)}, "
-                f"{tuple(next_vector.shape)} must equal grid/vector shapes "
-                f"{tuple(grid.shape)}, {tuple(vector.shape)}"
-            )
+        _check_next_shapes(grid, vector, next_grid, next_vector)
         a = self._action_one_hot(action, b)
         if next_from is None:
             phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
@@ -350,3 +340,15 @@ class CuriosityModule(nn.Module):
         if update_stats:
             self.reward_stats.update(err)
         return (err / self.reward_stats.std.to(err.dtype)).to(torch.float32)
+
+
+def _check_next_shapes(
+    grid: torch.Tensor, vector: torch.Tensor, next_grid: torch.Tensor, next_vector: torch.Tensor
+) -> None:
+    """ValueError unless the next observation has the shapes of the current one."""
+    if next_grid.shape != grid.shape or next_vector.shape != vector.shape:
+        raise ValueError(
+            f"next_grid/next_vector shapes {tuple(next_grid.shape)}, "
+            f"{tuple(next_vector.shape)} must equal grid/vector shapes "
+            f"{tuple(grid.shape)}, {tuple(vector.shape)}"
+        )
