@@ -216,13 +216,28 @@ class CuriosityModule(nn.Module):
         action: torch.Tensor,
         next_grid: torch.Tensor,
         next_vector: torch.Tensor,
+        next_from: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Per-sample forward error ``(B,)``, inverse logits ``(B,A)``, action index ``(B,)``."""
+        """Per-sample forward error ``(B,)``, inverse logits ``(B,A)``, action index ``(B,)``.
+
+        ``next_from``: see :meth:`reward_and_loss` (rows whose ``o'`` is another row's ``o``).
+        """
         b = grid.shape[0] if grid.dim() > 0 else 0
         _check_next_shapes(grid, vector, next_grid, next_vector)
         a = self._action_one_hot(action, b)
-        phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
-        phi, phi_next = phi_all[:b], phi_all[b:]
+        if next_from is None:
+            phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
+            phi, phi_next = phi_all[:b], phi_all[b:]
+        else:
+            if next_from.shape != (b,):
+                raise ValueError(f"next_from must be ({b},), got {tuple(next_from.shape)}")
+            own = (next_from < 0).nonzero().squeeze(1)  # rows whose o' is encoded
+            phi_all = self.features(
+                torch.cat([grid, next_grid[own]]), torch.cat([vector, next_vector[own]])
+            )
+            idx = next_from.clone()
+            idx[own] = b + torch.arange(own.numel(), device=idx.device)
+            phi, phi_next = phi_all[:b], phi_all[idx]
         # Detached: the forward loss trains the forward model only (see module docstring).
         pred = self.forward_model(torch.cat([phi.detach(), a], dim=1))
         err = (phi_next.detach() - pred).pow(2).sum(dim=1)
@@ -290,27 +305,9 @@ class CuriosityModule(nn.Module):
         Returns:
             reward ``(B,)`` (no gradient) and the :class:`CuriosityLoss`.
         """
-        b = grid.shape[0]
-        _check_next_shapes(grid, vector, next_grid, next_vector)
-        a = self._action_one_hot(action, b)
-        if next_from is None:
-            phi_all = self.features(torch.cat([grid, next_grid]), torch.cat([vector, next_vector]))
-            phi, phi_next = phi_all[:b], phi_all[b:]
-        else:
-            if next_from.shape != (b,):
-                raise ValueError(f"next_from must be ({b},), got {tuple(next_from.shape)}")
-            own = (next_from < 0).nonzero().squeeze(1)  # rows whose o' is encoded
-            phi_all = self.features(
-                torch.cat([grid, next_grid[own]]), torch.cat([vector, next_vector[own]])
-            )
-            idx = next_from.clone()
-            idx[own] = b + torch.arange(own.numel(), device=idx.device)
-            phi, phi_next = phi_all[:b], phi_all[idx]
-        pred = self.forward_model(torch.cat([phi.detach(), a], dim=1))
-        err = (phi_next.detach() - pred).pow(2).sum(dim=1)
-        inv_logits = self.inverse_model(torch.cat([phi, phi_next], dim=1))
+        err, inv_logits, a = self._errors(grid, vector, action, next_grid, next_vector, next_from)
         fwd = err.mean()
-        inv = F.cross_entropy(inv_logits.float(), action.to(torch.int64))
+        inv = F.cross_entropy(inv_logits.float(), a)
         loss = CuriosityLoss(total=fwd + self.inverse_weight * inv, forward=fwd, inverse=inv)
         reward = err.detach().float()
         if self.normalise_reward:
