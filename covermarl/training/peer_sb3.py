@@ -21,9 +21,9 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
-from covermarl.config_io import ConfigError, from_dict, load_yaml, to_dict
+from covermarl.config_io import ConfigError, from_dict, load_yaml, to_dict, validate
 from covermarl.env.config import EnvConfig
 from covermarl.evaluation.evaluate import evaluate_policy
 from covermarl.evaluation.seeds import train_seeds
@@ -41,7 +41,11 @@ class MaskablePPOPeer:
     vec_normalize: bool = True
     """Normalise observations and rewards with SB3's `VecNormalize` (saved with the model)."""
     budget_s: float = 900.0
-    """Wall-clock training budget in seconds (training stops at the first step past it)."""
+    """Training budget in seconds of `budget_clock` (training stops at the first step past it)."""
+    budget_clock: Literal["wall", "cpu"] = "wall"
+    """What `budget_s` counts: wall-clock seconds, or this process's CPU seconds (what wall
+    time would be on an idle machine with one thread: fair on a shared machine, the same
+    rule as the MAPPO configs' `train.max_cpu_minutes`)."""
     seed: int = 0
     """Seed of the learner and base seed of the training maps (even seed stream)."""
     torch_threads: int = 1
@@ -50,6 +54,7 @@ class MaskablePPOPeer:
     """Held-out episodes for the summary (greedy and sampled), base seed 0 as `evaluate`."""
 
     def __post_init__(self) -> None:
+        validate(self, "ppo")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
             raise ConfigError(f"ppo.net_arch must be positive layer sizes, got {self.net_arch}")
         if self.num_envs < 1 or self.torch_threads < 1 or self.eval_episodes < 1:
@@ -74,8 +79,8 @@ def load_peer_config(path: str | Path) -> PeerConfig:
 
 
 def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = False) -> dict:
-    """Train for `config.ppo.budget_s` seconds, save the model under `out`, evaluate it on
-    held-out maps; returns the summary written to `out/summary.json`."""
+    """Train for `config.ppo.budget_s` seconds (of `budget_clock`), save the model under
+    `out`, evaluate it on held-out maps; returns the summary written to `out/summary.json`."""
     import torch
 
     try:
@@ -103,23 +108,24 @@ def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = Fal
         (as long as the last one took) would end past the deadline. The first update's
         length is unknown, so the first rollout and update always run."""
 
-        def __init__(self, seconds: float) -> None:
+        def __init__(self, seconds: float, clock: Any) -> None:
             super().__init__()
-            self.deadline = time.perf_counter() + seconds
+            self.clock = clock
+            self.deadline = clock() + seconds
             self.update_s = 0.0
             self._update_start: float | None = None
 
         def _on_rollout_end(self) -> None:
-            self._update_start = time.perf_counter()
+            self._update_start = self.clock()
 
         def _on_rollout_start(self) -> None:
             if self._update_start is not None:
-                self.update_s = time.perf_counter() - self._update_start
+                self.update_s = self.clock() - self._update_start
 
         def _on_step(self) -> bool:
             if self._update_start is None:  # never stop before the first update
                 return True
-            return time.perf_counter() + self.update_s < self.deadline
+            return bool(self.clock() + self.update_s < self.deadline)
 
     model = MaskablePPO(
         "MlpPolicy",
@@ -129,9 +135,11 @@ def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = Fal
         verbose=1 if progress else 0,
         policy_kwargs={"net_arch": list(p.net_arch)},
     )
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=10**12, callback=Budget(p.budget_s))
+    clock = time.process_time if p.budget_clock == "cpu" else time.perf_counter
+    t0, c0 = time.perf_counter(), time.process_time()
+    model.learn(total_timesteps=10**12, callback=Budget(p.budget_s, clock))
     seconds = time.perf_counter() - t0
+    cpu_seconds = time.process_time() - c0
     steps = int(model.num_timesteps)
     model_path = out / "model.zip"
     with atomic_path(model_path) as tmp:
@@ -145,6 +153,8 @@ def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = Fal
         "config": to_dict(config),
         "seed": p.seed,
         "train_seconds": round(seconds, 1),
+        "train_cpu_seconds": round(cpu_seconds, 1),
+        "budget_clock": p.budget_clock,
         "agent_steps": steps,
         "agent_steps_per_s": round(steps / seconds, 1),
         "model": str(model_path),
@@ -170,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--config", required=True, help="a configs/peers/*.yaml file")
     parser.add_argument("--budget-s", type=float, help="override ppo.budget_s (seconds)")
+    parser.add_argument("--budget-clock", choices=("wall", "cpu"), help="override ppo.budget_clock")
     parser.add_argument("--seed", type=int, help="override ppo.seed")
     parser.add_argument("--eval-episodes", type=int, help="override ppo.eval_episodes")
     parser.add_argument("--out", required=True, help="run folder for model.zip, summary.json")
@@ -179,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
         config = load_peer_config(args.config)
         changes = {
             "budget_s": args.budget_s,
+            "budget_clock": args.budget_clock,
             "seed": args.seed,
             "eval_episodes": args.eval_episodes,
         }

@@ -32,3 +32,22 @@ def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -
     # the saved model evaluates through the `sb3:` spec with its normalisation
     policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
     assert isinstance(policy, SB3Policy) and policy._norm is not None
+
+
+def test_cpu_budget_clock_counts_process_time(tmp_path: Path) -> None:
+    torch.set_num_threads(1)
+    env = EnvConfig(height=4, width=4, n_static_obstacles=0, n_agents=1, max_steps=10)
+    peer = MaskablePPOPeer(
+        net_arch=(16,), num_envs=1, budget_s=0.5, budget_clock="cpu", eval_episodes=1
+    )
+    summary = train_maskable_ppo(PeerConfig(env=env, ppo=peer), tmp_path)
+    assert summary["budget_clock"] == "cpu"
+    assert 2048 <= summary["agent_steps"] <= 2049
+    assert summary["train_cpu_seconds"] > 0.0
+
+
+def test_unknown_budget_clock_is_a_config_error() -> None:
+    from covermarl.config_io import ConfigError
+
+    with pytest.raises(ConfigError, match="budget_clock"):
+        MaskablePPOPeer(budget_clock="gpu")  # type: ignore[arg-type]
