@@ -15,7 +15,8 @@ class Policy(Protocol):
 
     A policy keeps whatever per-env state it needs and resets an env's state where
     `obs.first` is True. Centralized planners may read `world` (the core's raw state);
-    decentralized ones must only use `obs.grid`, `obs.vector` and `obs.mask`.
+    decentralized ones must only use `obs.grid`, `obs.vector`, `obs.mask` and (when
+    `EnvConfig.coverage_map` is on) `obs.coverage_map`.
     """
 
     name: str

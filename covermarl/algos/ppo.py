@@ -7,7 +7,9 @@ One learner, two names (`PPOConfig.name`):
   small head per agent (`covermarl.models.ppo_nets.StateCritic`).
 - ``ippo``: the value is ``V(o_i)`` on the agent's own observation (de Witt et al. 2020).
 
-Both act from the agent's own observation only (decentralised execution). Reading order:
+Both act from the agent's own observation only (decentralised execution): the window
+``grid`` and `covermarl.buffers.schema.learner_vector` (``vector``, then the flattened
+``coverage_map`` when `EnvConfig.coverage_map` is on; see docs/ppo.md). Reading order:
 `PPOConfig` (every knob, validated) -> `PPOLearner.act` (masked categorical over the
 actor's logits) -> `PPOLearner.update` (intrinsic reward -> GAE with truncation bootstrap ->
 value-target normalisation -> minibatch epochs of the clipped surrogate, clipped value loss
@@ -28,6 +30,7 @@ from torch import nn
 from covermarl.algos import ppo_ops as ops
 from covermarl.algos.base import NonFiniteLossError
 from covermarl.buffers.rollout import RolloutBuffer
+from covermarl.buffers.schema import learner_vector, obs_dims
 from covermarl.config_io import ConfigError, from_dict, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.env.types import N_ACTIONS, Observation, World
@@ -167,12 +170,6 @@ class PPOConfig:
         return from_dict(cls, data, where="algo")
 
 
-def _dims(env: EnvConfig) -> tuple[tuple[int, int, int], int, tuple[int, int, int], int]:
-    """(grid_shape, vector_dim, state_shape, state_vector_dim) of an env config."""
-    c, v = (3, 4) if env.observation == "etr" else (1, 2)
-    return (c, env.window, env.window), v, (5, env.height, env.width), 2 + 3 * env.n_agents
-
-
 def _t(x: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(x))
 
@@ -194,7 +191,12 @@ class PPOLearner:
         self.config = config
         self.env_config = env_config
         self.k = env_config.n_agents
-        self.grid_shape, self.vector_dim, self.state_shape, self.state_dim = _dims(env_config)
+        d = obs_dims(env_config)
+        self.grid_shape, self.state_shape = d.grid_shape, d.state_shape
+        self.state_dim = d.state_vector_dim
+        # the actors' (and IPPO critics') vector input: `learner_vector`, the env's vector
+        # followed by the flattened coverage map when env.coverage_map is on
+        self.vector_dim = d.learner_vector_dim
         self.recurrent = config.recurrent
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
@@ -357,10 +359,26 @@ class PPOLearner:
             return v.reshape(n, k)
         return torch.stack([self.critics[i](grid[:, i], vector[:, i]) for i in range(k)], 1)
 
+    def local_inputs(self, obs: Observation) -> tuple[torch.Tensor, torch.Tensor]:
+        """``grid (E,k,C,z,z)`` and ``learner_vector(obs) (E,k,V+M)`` tensors of a batch
+        observation; a ValueError names `env.coverage_map` when the map's size is not the
+        one the networks were built for."""
+        vector = learner_vector(obs)
+        if vector.shape[-1] != self.vector_dim:
+            g = self.env_config.coverage_map
+            raise ValueError(
+                f"observation has a {vector.shape[-1]}-float actor vector (coverage_map "
+                f"{tuple(obs.coverage_map.shape[-2:])}), the learner was built for "
+                f"{self.vector_dim} (env.coverage_map={g}): evaluate it on an env with the "
+                "same env.coverage_map"
+            )
+        return _t(obs.grid), _t(vector)
+
     @torch.no_grad()
     def values(self, obs: Observation) -> np.ndarray:
         """Denormalised values ``(E,k)`` float32 of a batch observation."""
-        v = self._values(_t(obs.state_grid), _t(obs.state_vector), _t(obs.grid), _t(obs.vector))
+        grid, vector = self.local_inputs(obs)
+        v = self._values(_t(obs.state_grid), _t(obs.state_vector), grid, vector)
         return self.value_norm.denormalize(v).numpy()
 
     # ------------------------------------------------------------------ acting
@@ -376,14 +394,15 @@ class PPOLearner:
     ) -> tuple[np.ndarray, Any, dict[str, np.ndarray]]:
         """Actions ``(E,k)`` int64 inside ``obs.mask`` (sampled, or argmax with
         ``explore=False``), the new hidden, and ``{"logp", "value"}`` ``(E,k)`` float32."""
-        logits, h_new = self._logits(_t(obs.grid), _t(obs.vector), hidden, _t(obs.first))
+        grid, vector = self.local_inputs(obs)
+        logits, h_new = self._logits(grid, vector, hidden, _t(obs.first))
         mask = _t(obs.mask)
         if explore:
             action = ops.sample_masked(logits, mask, self.gen)
         else:
             action = ops.masked_logits(logits, mask).argmax(-1)
         logp = ops.masked_log_probs(logits, mask).gather(-1, action.unsqueeze(-1)).squeeze(-1)
-        v = self._values(_t(obs.state_grid), _t(obs.state_vector), _t(obs.grid), _t(obs.vector))
+        v = self._values(_t(obs.state_grid), _t(obs.state_vector), grid, vector)
         extras = {"logp": logp.numpy(), "value": self.value_norm.denormalize(v).numpy()}
         return action.numpy(), h_new, extras
 
@@ -635,8 +654,8 @@ def make_ppo(config: PPOConfig, env_config: EnvConfig, seed: int = 0) -> PPOLear
 
 class PPOPolicy:
     """A `covermarl.policy.Policy` over a PPO learner's actors (decentralised: reads only
-    ``obs.grid``, ``obs.vector``, ``obs.mask``); keeps the recurrent state per env and resets
-    it where ``obs.first``."""
+    ``obs.grid``, ``obs.vector``, ``obs.coverage_map``, ``obs.mask``); keeps the recurrent
+    state per env and resets it where ``obs.first``."""
 
     def __init__(self, learner: PPOLearner, greedy: bool = True, seed: int = 0) -> None:
         self.learner = learner
@@ -651,9 +670,8 @@ class PPOPolicy:
         e = obs.grid.shape[0]
         if self.learner.recurrent and (self.hidden is None or self.hidden.shape[0] != e):
             self.hidden = self.learner.initial_hidden(e)
-        logits, self.hidden = self.learner._logits(
-            _t(obs.grid), _t(obs.vector), self.hidden, _t(obs.first)
-        )
+        grid, vector = self.learner.local_inputs(obs)
+        logits, self.hidden = self.learner._logits(grid, vector, self.hidden, _t(obs.first))
         mask = _t(obs.mask)
         if self.greedy:
             return ops.masked_logits(logits, mask).argmax(-1).numpy()

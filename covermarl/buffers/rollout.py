@@ -5,13 +5,17 @@ bool, the rest float32). `add_step` / `add_result` copy a whole `Observation` /
 `StepResult` of E envs with a handful of slice assignments: no Python loop over envs or
 agents. Shapes (T = `length`, E = `num_envs`, k = `n_agents`)::
 
-    grid (T,E,k,C,z,z) u8      vector (T,E,k,V) f32      mask (T,E,k,A) bool
+    grid (T,E,k,C,z,z) u8      vector (T,E,k,V+M) f32    mask (T,E,k,A) bool
     state_grid (T,E,5,H,W) u8  state_vector (T,E,S) f32  first (T,E) bool
     action (T,E,k) u8          logp, value (T,E,k) f32   hidden (T,E,k,Hd) f32 (recurrent)
     reward (T,E,k) f32         terminated, truncated (T,E) bool
     boot_value (T,E,k) f32     V(final_obs) of truncated steps (0 elsewhere)
     last_value (E,k) f32       V of the observation after the last step
     last_grid, last_vector     that observation's local part (for curiosity's o_{t+1})
+
+`vector` is `covermarl.buffers.schema.learner_vector` of each observation: the env's vector,
+then the M = 2 G G floats of the flattened coverage map with `env.coverage_map` = G (M = 0,
+the plain vector, when off).
 
 `final_obs` keeps, per step, (done env indices, their final local grid and vector): the true
 o_{t+1} of the steps that ended an episode (auto-reset replaced it in the next slot).
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from covermarl.buffers.schema import learner_vector
 from covermarl.env.types import Observation, StepResult
 
 __all__ = ["RolloutBuffer"]
@@ -34,7 +39,7 @@ class RolloutBuffer:
         num_envs: E.
         n_agents: k.
         grid_shape: ``(C, z, z)`` of the local grid.
-        vector_dim: V.
+        vector_dim: V + M, the width of `learner_vector` (`ObsDims.learner_vector_dim`).
         state_shape: ``(5, H, W)``.
         state_vector_dim: S.
         n_actions: A.
@@ -116,7 +121,7 @@ class RolloutBuffer:
             raise IndexError(f"rollout is full ({self.length} steps); call clear() first")
         t = self.pos
         self.grid[t] = obs.grid
-        self.vector[t] = obs.vector
+        self.vector[t] = learner_vector(obs)
         self.mask[t] = obs.mask
         self.state_grid[t] = obs.state_grid
         self.state_vector[t] = obs.state_vector
@@ -144,8 +149,9 @@ class RolloutBuffer:
             if boot_value is not None:
                 self.boot_value[t, res.done_idx] = boot_value
             if self.keep_final_obs:
+                fin = res.final_obs
                 self.final_obs.append(
-                    (res.done_idx.copy(), res.final_obs.grid.copy(), res.final_obs.vector.copy())
+                    (res.done_idx.copy(), fin.grid.copy(), learner_vector(fin).copy())
                 )
         elif self.keep_final_obs:
             self.final_obs.append(
@@ -159,10 +165,10 @@ class RolloutBuffer:
             raise ValueError(f"rollout has {self.pos} of {self.length} steps")
         self.last_value[:] = last_value
         self.last_grid[:] = obs.grid
-        self.last_vector[:] = obs.vector
+        self.last_vector[:] = learner_vector(obs)
 
     def next_local_obs(self) -> tuple[np.ndarray, np.ndarray]:
-        """The true o_{t+1} of every step: ``grid (T,E,k,C,z,z)``, ``vector (T,E,k,V)``.
+        """The true o_{t+1} of every step: ``grid (T,E,k,C,z,z)``, ``vector (T,E,k,V+M)``.
 
         The next slot's observation, the final one where an episode ended (needs
         ``keep_final_obs``).

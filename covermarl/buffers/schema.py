@@ -3,7 +3,7 @@
 One copy for storage, collector and batches. Shapes come from the config alone (no core is
 built); `tests/buffers/test_schema.py` checks them against `CoverageCore`'s properties.
 
-Per env (k agents, window z, C channels, H x W map, S = 2 + 3k):
+Per env (k agents, window z, C channels, H x W map, S = 2 + 3k, G = `env.coverage_map`):
 
 | key | shape | dtype |
 | --- | --- | --- |
@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from covermarl.env.config import EnvConfig
-from covermarl.env.types import N_ACTIONS
+from covermarl.env.types import N_ACTIONS, Observation
 
-__all__ = ["ObsDims", "obs_dims", "transition_specs"]
+__all__ = ["ObsDims", "learner_vector", "obs_dims", "transition_specs"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,13 @@ class ObsDims:
     """k."""
     n_actions: int = N_ACTIONS
     """A."""
+    coverage_map_dim: int = 0
+    """M = 2 G G floats of one agent's flattened `Observation.coverage_map` (0 when off)."""
+
+    @property
+    def learner_vector_dim(self) -> int:
+        """V + M: width of `learner_vector`, the vector input of actors and local critics."""
+        return self.vector_dim + self.coverage_map_dim
 
 
 def obs_dims(env: EnvConfig) -> ObsDims:
@@ -58,7 +65,20 @@ def obs_dims(env: EnvConfig) -> ObsDims:
         state_shape=(5, env.height, env.width),
         state_vector_dim=2 + 3 * env.n_agents,
         n_agents=env.n_agents,
+        coverage_map_dim=2 * env.coverage_map**2,
     )
+
+
+def learner_vector(obs: Observation) -> np.ndarray:
+    """(E,k,V+M) float32: each agent's `vector` followed by its flattened `coverage_map`
+    (channel-major, M = 2 G G): the one vector input of every learner's actor (and local
+    critic, curiosity module, stored transitions). `obs.vector` itself when the map is off,
+    so networks, storage and numbers are exactly those of a config without it."""
+    cmap = obs.coverage_map
+    if cmap.shape[-1] == 0:
+        return obs.vector
+    e, k = obs.vector.shape[:2]
+    return np.concatenate([obs.vector, cmap.reshape(e, k, -1)], axis=-1)
 
 
 def transition_specs(env: EnvConfig) -> dict[str, tuple[tuple[int, ...], Any]]:

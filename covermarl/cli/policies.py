@@ -27,7 +27,7 @@ class IncompatiblePolicyError(PolicySpecError):
 
 
 # fields a decentralized actor's input shape and output depend on
-COMPATIBILITY_FIELDS = ("n_agents", "observation", "window")
+COMPATIBILITY_FIELDS = ("n_agents", "observation", "window", "coverage_map")
 """EnvConfig fields a checkpoint and the evaluation env must share."""
 
 

@@ -20,6 +20,11 @@ docs/ppo.md for the measured trade-off)::
     ObsCritic (IPPO):       encoder on the agent's own observation -> Linear(hidden) ReLU
                             -> Linear(1)
 
+``vector`` is the learner's vector input, `covermarl.buffers.schema.learner_vector`: the
+env's vector, then (with `EnvConfig.coverage_map` = G) the 2 G G floats of the agent's
+flattened coverage minimap, so the map enters next to the vector: after the flattened grid
+(mlp) or after the conv flatten (cnn).
+
 The state critic's trunk runs once per env and only the small head per agent, so a MAPPO
 value costs about one actor forward. Inputs arrive as the raw uint8 codes of
 docs/interfaces.md and are scaled by the networks (`normalise_obs_grid`).
@@ -58,7 +63,7 @@ class ObsEncoder(nn.Module):
     Args:
         kind: ``"cnn"`` (ETR or PIL grid through two convs) or ``"mlp"`` (flattened grid).
         grid_shape: ``(C, z, z)``.
-        vector_dim: V.
+        vector_dim: V + M (`ObsDims.learner_vector_dim`; M = 2 G G with a coverage map).
         n_agent_ids: size of the agent one-hot input (0 = none).
         hidden: output width.
         channels: filters of the two convs (cnn only).

@@ -12,6 +12,7 @@ import torch
 from covermarl.algos import LEARNERS, algo_config_class
 from covermarl.algos.base import Learner
 from covermarl.algos.ppo import PPOConfig, PPOLearner, make_ppo
+from covermarl.buffers.schema import obs_dims
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
@@ -172,6 +173,56 @@ def test_same_seed_gives_the_same_training_run(changes: dict[str, object]) -> No
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)
+
+
+def _first_layers(learner: PPOLearner) -> list[int]:
+    """in_features of the first Linear of every actor and (IPPO) critic encoder."""
+    nets = [*learner.actors, *(c for c in learner.critics if hasattr(c, "encoder"))]
+    return [next(m for m in n.encoder.fc if isinstance(m, torch.nn.Linear)).in_features
+            for n in nets]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {},
+        {"name": "ippo", "encoder": "cnn", "curiosity": True},
+        {"share_parameters": False, "recurrent": True, "chunk_length": 4, "name": "ippo"},
+    ],
+)
+def test_the_coverage_map_is_part_of_the_actor_input(changes: dict[str, object]) -> None:
+    torch.set_num_threads(1)
+    env = SMALL.replace(coverage_map=3)
+    cfg = PPOConfig(num_envs=8, rollout_length=8, minibatches=2, epochs=1, hidden=16,
+                    critic_hidden=16, **changes)  # type: ignore[arg-type]  # fmt: skip
+    learner = make_ppo(cfg, env, seed=0)
+    plain = make_ppo(cfg, SMALL, seed=0)
+    assert learner.vector_dim == obs_dims(SMALL).vector_dim + 2 * 3 * 3
+    # the minimap enters next to the vector: each encoder's first layer is 18 inputs wider
+    assert [n + 18 for n in _first_layers(plain)] == _first_layers(learner)
+    col = make_collector(learner, env, cfg.num_envs, 0)
+    buf = make_buffer(learner, cfg)
+    assert buf.vector.shape[-1] == learner.vector_dim
+    for _ in range(2):
+        collect(learner, col, buf)
+        metrics = learner.update(buf)
+        assert all(np.isfinite(v) for k, v in metrics.items() if k != "explained_var")
+    # the actor reads the map: changing only the map changes the policy
+    obs = col.obs.copy()
+    other = obs.copy()
+    other.coverage_map = np.random.default_rng(0).random(obs.coverage_map.shape, np.float32)
+    h = learner.initial_hidden(cfg.num_envs)
+    g1, v1 = learner.local_inputs(obs)
+    g2, v2 = learner.local_inputs(other)
+    l1, _ = learner._logits(g1, v1, h)
+    l2, _ = learner._logits(g2, v2, h)
+    assert not torch.allclose(l1, l2)
+    # an observation without the map (or with another size) is a clear error
+    bare = CoverageCore(SMALL, 2).reset(0)
+    with pytest.raises(ValueError, match=r"env\.coverage_map=3"):
+        learner.policy(greedy=True).act(bare)
+    with pytest.raises(ValueError, match=r"env\.coverage_map"):
+        learner.act(CoverageCore(SMALL.replace(coverage_map=5), 2).reset(0), None)
 
 
 def test_run_config_sections_are_typed_and_the_learner_meets_the_protocol() -> None:

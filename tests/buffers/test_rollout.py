@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from covermarl.buffers.rollout import RolloutBuffer
+from covermarl.buffers.schema import learner_vector, obs_dims
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 
@@ -77,6 +78,34 @@ def test_rollout_holds_what_the_core_returned() -> None:
         assert not np.array_equal(final.grid, nxt.grid[res.done_idx]) or res.done_idx.size == 0
     buf.clear()
     assert buf.pos == 0 and not buf.final_obs
+
+
+def test_with_a_coverage_map_the_vector_holds_the_minimap_and_o_next_too() -> None:
+    env = small_env().replace(height=5, width=5, coverage_map=3)
+    d = obs_dims(env)
+    e, t_len, k = 16, 14, env.n_agents
+    core = CoverageCore(env, e)
+    obs = core.reset(0)
+    buf = RolloutBuffer(t_len, e, k, d.grid_shape, d.learner_vector_dim, d.state_shape,
+                        d.state_vector_dim, keep_final_obs=True)  # fmt: skip
+    assert buf.vector.shape == (t_len, e, k, d.vector_dim + 18)
+    rng = np.random.default_rng(1)
+    seen, nexts = [], []
+    zeros = np.zeros((e, k), np.float32)
+    for _ in range(t_len):
+        actions = (rng.random(obs.mask.shape) * obs.mask).argmax(-1)
+        seen.append(learner_vector(obs).copy())
+        buf.add_step(obs, actions, zeros, zeros)
+        res = core.step(actions)
+        nexts.append(learner_vector(res.next_obs()).copy())
+        buf.add_result(res)
+        obs = res.obs
+    buf.finish(obs, zeros)
+    assert buf.truncated.any()
+    _, nv = buf.next_local_obs()
+    for t in range(t_len):
+        np.testing.assert_array_equal(buf.vector[t], seen[t])
+        np.testing.assert_array_equal(nv[t], nexts[t])  # the final minimap where one ended
 
 
 def test_bad_use_raises() -> None:

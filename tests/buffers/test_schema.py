@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covermarl.buffers.schema import obs_dims, transition_specs
+from covermarl.buffers.schema import learner_vector, obs_dims, transition_specs
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 
@@ -35,3 +35,28 @@ def test_schema_matches_the_core(observation: str, h: int, w: int, k: int, z: in
     for key, (shape, dtype) in specs.items():
         assert row[key].shape == (2, *shape), key
         assert row[key].dtype == np.dtype(dtype), key
+
+
+@pytest.mark.parametrize("observation", ["pil", "etr"])
+def test_learner_vector_is_the_vector_then_the_flattened_coverage_map(observation: str) -> None:
+    off = EnvConfig(height=7, width=5, n_agents=3, window=3, observation=observation,
+                    n_static_obstacles=3)  # fmt: skip
+    obs = CoverageCore(off, num_envs=2).reset([0, 2])
+    d = obs_dims(off)
+    assert d.coverage_map_dim == 0 and d.learner_vector_dim == d.vector_dim
+    assert learner_vector(obs) is obs.vector  # off: the very same array, nothing changes
+    on = off.replace(coverage_map=5)
+    core = CoverageCore(on, num_envs=2)
+    core.reset([0, 2])
+    obs = core.step(np.random.default_rng(0).integers(0, 4, (2, 3))).obs
+    d = obs_dims(on)
+    assert d.coverage_map_dim == 2 * 5 * 5 and d.vector_dim == core.vector_dim
+    v = learner_vector(obs)
+    assert v.shape == (2, 3, d.learner_vector_dim) and v.dtype == np.float32
+    np.testing.assert_array_equal(v[..., : d.vector_dim], obs.vector)
+    for e in range(2):
+        for i in range(3):  # channel-major: the covered fractions, then the free ones
+            cmap = obs.coverage_map[e, i]
+            want = np.concatenate([cmap[0].ravel(), cmap[1].ravel()])
+            np.testing.assert_array_equal(v[e, i, d.vector_dim :], want)
+    assert (v[..., d.vector_dim :] > 0).any()

@@ -218,6 +218,9 @@ def test_resolve_policy_checks_checkpoint_compatibility(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "covermarl.training.checkpoint", fake)
     with pytest.raises(P.IncompatiblePolicyError, match="window"):
         P.resolve_policy(str(ckpt), TINY)
+    trained["cfg"] = TINY.replace(coverage_map=3)  # the minimap is part of the actor input
+    with pytest.raises(P.IncompatiblePolicyError, match="coverage_map"):
+        P.resolve_policy(str(ckpt), TINY)
     trained["cfg"] = TINY.replace(max_steps=30)  # horizon may differ
     assert isinstance(P.resolve_policy(str(ckpt), TINY), RandomPolicy)
     with pytest.raises(P.PolicySpecError, match="neither a planner"):

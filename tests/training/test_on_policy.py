@@ -7,12 +7,16 @@ import json
 from pathlib import Path
 from unittest import mock
 
+import numpy as np
 import pytest
 import torch
 
 from covermarl.algos import ppo as ppo_mod
 from covermarl.algos.base import NonFiniteLossError
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
+from covermarl.env.core import CoverageCore
+from covermarl.evaluation.evaluate import evaluate_policy
+from covermarl.training.checkpoint import load_policy
 from covermarl.training.logger import read_csv
 from covermarl.training.on_policy import load_run_config, main, train
 
@@ -149,6 +153,38 @@ def test_resume_at_a_rollout_boundary_is_bit_identical(tmp_path: Path) -> None:
     ub = read_csv(tmp_path / "half" / "updates.csv")
     assert [r["loss_policy"] for r in ua] == [r["loss_policy"] for r in ub]
     assert rest["best_eval_coverage"] == full["best_eval_coverage"]
+
+
+def test_a_run_with_a_coverage_map_trains_resumes_identically_and_evaluates(
+    tmp_path: Path,
+) -> None:
+    cfg = load_run_config(None, [*TINY, "env.height=6", "env.width=6", "env.coverage_map=3"])
+    full = train(cfg, tmp_path / "full", progress=False, tensorboard=False)
+    assert full["updates"] == 4 and full["greedy"]["coverage_pct"]["n"] == 4
+    half = train(cfg, tmp_path / "half", progress=False, tensorboard=False, final_eval=False,
+                 stop_after_updates=2)  # fmt: skip
+    assert half["updates"] == 2
+    rest = train(cfg, tmp_path / "half", resume=True, progress=False, tensorboard=False,
+                 final_eval=False)  # fmt: skip
+    a, b = _weights(tmp_path / "full" / "last.pt"), _weights(tmp_path / "half" / "last.pt")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert rest["best_eval_coverage"] == full["best_eval_coverage"]
+    # the actor's first layer takes window (3*3*3) + vector (4) + minimap (2*3*3) + id (2)
+    assert a["actors.0.encoder.fc.0.weight"].shape == (16, 27 + 4 + 18 + 2)
+    # the checkpoint's policy acts on a core with the map, evaluates, and refuses one without
+    policy, env = load_policy(tmp_path / "full" / "last.pt")
+    assert env.coverage_map == 3
+    core = CoverageCore(env, 3)
+    obs = core.reset([1, 3, 5])
+    for _ in range(5):
+        actions = policy.act(obs, core.world)
+        assert np.take_along_axis(obs.mask, actions[..., None], -1).all()
+        obs = core.step(actions).obs
+    rep = evaluate_policy(policy, env, 4, seed=1, progress=False)
+    assert rep["summary"]["coverage_pct"]["n"] == 4
+    bare = CoverageCore(env.replace(coverage_map=0), 1).reset(1)
+    with pytest.raises(ValueError, match=r"env\.coverage_map"):
+        policy.act(bare)
 
 
 def test_a_nan_loss_stops_the_run_naming_it_and_keeps_last_pt(tmp_path: Path) -> None:
