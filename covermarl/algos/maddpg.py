@@ -39,6 +39,10 @@ the global state of each step. The target actors unroll over
 the exact next-step hidden state, except right after an in-window episode start where the
 new episode's first observation is skipped (one approximate target per episode start).
 
+The actors (and the curiosity module) read the window ``grid`` and
+`covermarl.buffers.schema.learner_vector`: the local vector, then the flattened coverage
+minimap when `EnvConfig.coverage_map` is on (what the replay stores as ``vector``).
+
 Every loss is checked for NaN/inf before its optimizer step: :class:`NonFiniteLossError`
 names the loss, so the parameters stay those of the last good update.
 """
@@ -61,7 +65,7 @@ from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_arg
 from covermarl.algos.maddpg_replay import Batch, MADDPGReplay
 from covermarl.buffers.config import ReplayConfig
 from covermarl.buffers.schema import ObsDims as Dims
-from covermarl.buffers.schema import obs_dims
+from covermarl.buffers.schema import learner_vector, obs_dims
 from covermarl.config_io import validate
 from covermarl.env.types import Observation
 from covermarl.exploration.curiosity import CuriosityConfig, CuriosityLoss, CuriosityModule
@@ -199,12 +203,14 @@ class MADDPG(MADDPGReplay):
             else {"conv2_stride": model.actor_conv2_stride}
         )
         critic_kw: dict[str, Any] = {"hidden": model.critic_hidden} if model.critic == "mlp" else {}
+        # actors and curiosity read `learner_vector`: the vector, then the coverage map if on
+        vdim = dims.learner_vector_dim
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             # single networks define the architecture and the initialisation; the learner
             # runs their stacked ensembles (same numbers, one pass for all agents)
             actors = [
-                build_actor(model.actor, dims.grid_shape, dims.vector_dim, ids, **actor_kw)
+                build_actor(model.actor, dims.grid_shape, vdim, ids, **actor_kw)
                 for _ in range(n_nets)
             ]
             critics = [
@@ -237,7 +243,7 @@ class MADDPG(MADDPGReplay):
                 self.curiosity = CuriosityModule(
                     dims.grid_shape[0],
                     dims.grid_shape[1],
-                    dims.vector_dim,
+                    vdim,
                     n_actions=dims.n_actions,
                     embed_dim=c.embed_dim,
                     inverse_weight=c.inverse_weight,
@@ -351,7 +357,8 @@ class MADDPG(MADDPGReplay):
             keep = keep[:, None, None]
             hidden = (hidden[0] * keep, hidden[1] * keep)
         grid = torch.from_numpy(obs.grid).to(dev, non_blocking=nb)
-        vector = torch.from_numpy(obs.vector).to(dev, non_blocking=nb)
+        vector = torch.from_numpy(learner_vector(obs, self.dims.learner_vector_dim))
+        vector = vector.to(dev, non_blocking=nb)
         mask = torch.from_numpy(obs.mask).to(dev, non_blocking=nb)
         logits, hidden = self.actor_forward(grid, vector, hidden, amp=False)
         if explore:
@@ -657,10 +664,10 @@ class MADDPG(MADDPGReplay):
 
             r = cur.intrinsic_reward(
                 flat(obs.grid),
-                flat(obs.vector),
+                flat(learner_vector(obs)),
                 torch.from_numpy(actions.reshape(-1)).to(dev),
                 flat(nxt.grid),
-                flat(nxt.vector),
+                flat(learner_vector(nxt)),
                 update_stats=False,
             )
             out: np.ndarray = r.view(e, k).cpu().numpy()

@@ -33,7 +33,8 @@ class Batch:
     """A replayed batch as tensors, time first: ``T`` steps of ``B`` windows (T = 1 for
     feed-forward actors). Only the last ``T - burn_in`` steps carry loss.
 
-    grid, next_grid (T,B,k,C,z,z) uint8; vector, next_vector (T,B,k,V) float32;
+    grid, next_grid (T,B,k,C,z,z) uint8; vector, next_vector (T,B,k,V+M) float32
+    (`learner_vector`: M = 2 G G floats of the coverage map, 0 when off);
     mask, next_mask (T,B,k,A) bool; state_grid, next_state_grid (T,B,5,H,W) uint8;
     state_vector, next_state_vector (T,B,S) float32; action (T,B,k) int64;
     reward (T,B,k) float32; terminated (T,B,k) bool (agent terminated after the step);

@@ -363,16 +363,7 @@ class PPOLearner:
         """``grid (E,k,C,z,z)`` and ``learner_vector(obs) (E,k,V+M)`` tensors of a batch
         observation; a ValueError names `env.coverage_map` when the map's size is not the
         one the networks were built for."""
-        vector = learner_vector(obs)
-        if vector.shape[-1] != self.vector_dim:
-            g = self.env_config.coverage_map
-            raise ValueError(
-                f"observation has a {vector.shape[-1]}-float actor vector (coverage_map "
-                f"{tuple(obs.coverage_map.shape[-2:])}), the learner was built for "
-                f"{self.vector_dim} (env.coverage_map={g}): evaluate it on an env with the "
-                "same env.coverage_map"
-            )
-        return _t(obs.grid), _t(vector)
+        return _t(obs.grid), _t(learner_vector(obs, self.vector_dim))
 
     @torch.no_grad()
     def values(self, obs: Observation) -> np.ndarray:

@@ -8,7 +8,7 @@ Per env (k agents, window z, C channels, H x W map, S = 2 + 3k, G = `env.coverag
 | key | shape | dtype |
 | --- | --- | --- |
 | grid, next_grid | (k, C, z, z) | uint8 |
-| vector, next_vector | (k, V) | float32 |
+| vector, next_vector | (k, V + M) | float32 (`learner_vector`; M = 2 G G, 0 when off) |
 | mask, next_mask | (k, 5) | bool |
 | state_grid, next_state_grid | (5, H, W) | uint8 |
 | state_vector, next_state_vector | (S,) | float32 |
@@ -69,23 +69,37 @@ def obs_dims(env: EnvConfig) -> ObsDims:
     )
 
 
-def learner_vector(obs: Observation) -> np.ndarray:
+def learner_vector(obs: Observation, width: int | None = None) -> np.ndarray:
     """(E,k,V+M) float32: each agent's `vector` followed by its flattened `coverage_map`
     (channel-major, M = 2 G G): the one vector input of every learner's actor (and local
     critic, curiosity module, stored transitions). `obs.vector` itself when the map is off,
-    so networks, storage and numbers are exactly those of a config without it."""
+    so networks, storage and numbers are exactly those of a config without it.
+
+    ``width``: the `ObsDims.learner_vector_dim` the networks were built for; another width
+    raises ValueError naming `env.coverage_map` (a policy trained with a map, played
+    without one, or the reverse)."""
     cmap = obs.coverage_map
     if cmap.shape[-1] == 0:
-        return obs.vector
-    e, k = obs.vector.shape[:2]
-    return np.concatenate([obs.vector, cmap.reshape(e, k, -1)], axis=-1)
+        out = obs.vector
+    else:
+        e, k = obs.vector.shape[:2]
+        out = np.concatenate([obs.vector, cmap.reshape(e, k, -1)], axis=-1)
+    if width is not None and out.shape[-1] != width:
+        g = cmap.shape[-1]
+        raise ValueError(
+            f"the observation's learner vector has {out.shape[-1]} floats (vector "
+            f"{obs.vector.shape[-1]} + 2x{g}x{g} coverage map, env.coverage_map={g}) but the "
+            f"networks take {width}: play the policy on an env with the env.coverage_map "
+            "it was trained with"
+        )
+    return out
 
 
 def transition_specs(env: EnvConfig) -> dict[str, tuple[tuple[int, ...], Any]]:
     """Replay `Storage` specs of one transition of `env` (see the module table)."""
     d = obs_dims(env)
     k = d.n_agents
-    g, v = (k, *d.grid_shape), (k, d.vector_dim)
+    g, v = (k, *d.grid_shape), (k, d.learner_vector_dim)
     sg, sv = d.state_shape, (d.state_vector_dim,)
     return {
         "grid": (g, np.uint8),

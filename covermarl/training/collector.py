@@ -4,7 +4,8 @@
 (the true next observation from `StepResult.next_obs()`, compact dtypes) and returns the
 episodes that finished with their statistics. It never goes through the PettingZoo dict API.
 
-The stored row follows `covermarl.buffers.schema.transition_specs`.
+The stored row follows `covermarl.buffers.schema.transition_specs` (its `vector` is
+`learner_vector`: with `env.coverage_map` on, the flattened minimap follows the vector).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from covermarl.buffers import Storage
+from covermarl.buffers.schema import learner_vector
 from covermarl.env.core import CoverageCore
 from covermarl.env.types import Observation, StepResult
 
@@ -76,7 +78,7 @@ class Collector:
         self.storage.add(
             {
                 "grid": obs.grid,
-                "vector": obs.vector,
+                "vector": learner_vector(obs),
                 "mask": obs.mask,
                 "state_grid": obs.state_grid,
                 "state_vector": obs.state_vector,
@@ -84,7 +86,7 @@ class Collector:
                 "reward": res.reward,
                 "terminated": res.agent_terminated,
                 "next_grid": nxt.grid,
-                "next_vector": nxt.vector,
+                "next_vector": learner_vector(nxt),
                 "next_mask": nxt.mask,
                 "next_state_grid": nxt.state_grid,
                 "next_state_vector": nxt.state_vector,

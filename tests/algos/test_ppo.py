@@ -219,7 +219,7 @@ def test_the_coverage_map_is_part_of_the_actor_input(changes: dict[str, object])
     assert not torch.allclose(l1, l2)
     # an observation without the map (or with another size) is a clear error
     bare = CoverageCore(SMALL, 2).reset(0)
-    with pytest.raises(ValueError, match=r"env\.coverage_map=3"):
+    with pytest.raises(ValueError, match=r"env\.coverage_map=0\) but the networks take 22"):
         learner.policy(greedy=True).act(bare)
     with pytest.raises(ValueError, match=r"env\.coverage_map"):
         learner.act(CoverageCore(SMALL.replace(coverage_map=5), 2).reset(0), None)

@@ -11,10 +11,11 @@ from covermarl.env.core import CoverageCore
 
 
 @pytest.mark.parametrize("observation", ["pil", "etr"])
-@pytest.mark.parametrize(("h", "w", "k", "z"), [(5, 6, 2, 3), (10, 10, 3, 9)])
-def test_schema_matches_the_core(observation: str, h: int, w: int, k: int, z: int) -> None:
+@pytest.mark.parametrize(("h", "w", "k", "z", "g"), [(5, 6, 2, 3, 0), (10, 10, 3, 9, 0),
+                                                     (10, 10, 3, 9, 3)])  # fmt: skip
+def test_schema_matches_the_core(observation: str, h: int, w: int, k: int, z: int, g: int) -> None:
     cfg = EnvConfig(height=h, width=w, n_agents=k, window=z, observation=observation,
-                    n_static_obstacles=2, n_dynamic_obstacles=1)  # fmt: skip
+                    n_static_obstacles=2, n_dynamic_obstacles=1, coverage_map=g)  # fmt: skip
     core = CoverageCore(cfg, num_envs=2)
     d = obs_dims(cfg)
     assert (d.grid_shape, d.vector_dim) == (core.grid_shape, core.vector_dim)
@@ -23,14 +24,16 @@ def test_schema_matches_the_core(observation: str, h: int, w: int, k: int, z: in
     res = core.step(np.full((2, k), 4))
     nxt = res.next_obs()
     row = {
-        "grid": obs.grid, "vector": obs.vector, "mask": obs.mask,
+        "grid": obs.grid, "vector": learner_vector(obs), "mask": obs.mask,
         "state_grid": obs.state_grid, "state_vector": obs.state_vector,
         "action": np.zeros((2, k), np.int8), "reward": res.reward,
-        "terminated": res.agent_terminated, "next_grid": nxt.grid, "next_vector": nxt.vector,
+        "terminated": res.agent_terminated, "next_grid": nxt.grid,
+        "next_vector": learner_vector(nxt),
         "next_mask": nxt.mask, "next_state_grid": nxt.state_grid,
         "next_state_vector": nxt.state_vector, "first": obs.first,
     }  # fmt: skip
     specs = transition_specs(cfg)
+    assert specs["vector"][0] == (k, d.vector_dim + 2 * g * g)
     assert set(specs) == set(row)
     for key, (shape, dtype) in specs.items():
         assert row[key].shape == (2, *shape), key

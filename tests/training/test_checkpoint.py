@@ -11,6 +11,7 @@ import torch
 from training_helpers import tiny_config
 
 from covermarl.algos.maddpg import MADDPG, NonFiniteLossError
+from covermarl.buffers.schema import learner_vector
 from covermarl.env.core import CoverageCore
 from covermarl.training.checkpoint import CheckpointError, load_policy, read_checkpoint
 from covermarl.training.config import ExperimentConfig
@@ -60,7 +61,15 @@ def learner_from(path: Path) -> MADDPG:
     return tr.learner
 
 
-@pytest.mark.parametrize("sections", [{}, FULL], ids=["mlp_uniform", "lstm_per_curiosity"])
+# FULL with the coverage minimap in the actors' (and curiosity's) vector input
+FULL_MAP: dict[str, dict[str, Any]] = {**FULL, "env": {"observation": "etr", "coverage_map": 3}}
+
+
+@pytest.mark.parametrize(
+    "sections",
+    [{}, FULL, FULL_MAP],
+    ids=["mlp_uniform", "lstm_per_curiosity", "lstm_per_curiosity_coverage_map"],
+)
 def test_resume_equals_uninterrupted_run(tmp_path: Path, sections: dict[str, Any]) -> None:
     cfg = tiny(**sections)
     run_train(cfg, tmp_path / "whole", episodes=8)
@@ -100,6 +109,33 @@ def test_save_load_gives_bit_identical_actions(tmp_path: Path) -> None:
         act_b = policy_b.act(obs_b, core_b.world)
         np.testing.assert_array_equal(act_a, act_b)
         obs_a, obs_b = core_a.step(act_a).obs, core_b.step(act_b).obs
+
+
+@pytest.mark.parametrize("actor", ["mlp", "cnn"])
+def test_a_maddpg_actor_trained_with_a_coverage_map_reads_it(tmp_path: Path, actor: str) -> None:
+    cfg = tiny(env={"observation": "etr", "coverage_map": 3}, model={"actor": actor})
+    run_train(cfg, tmp_path / "run", episodes=4)
+    learner = learner_from(tmp_path / "run" / "last.pt")
+    assert learner.dims.learner_vector_dim == 4 + 2 * 3 * 3
+    policy, env = load_policy(tmp_path / "run" / "last.pt")
+    assert env.coverage_map == 3
+    core = CoverageCore(env, 3)
+    obs = core.reset(5)
+    for _ in range(10):
+        actions = policy.act(obs, core.world)
+        assert np.take_along_axis(obs.mask, actions[..., None], -1).all()
+        obs = core.step(actions).obs
+    # only the map changed: other logits (the actor reads it)
+    grid = torch.from_numpy(obs.grid)
+    other = obs.copy()
+    other.coverage_map = np.random.default_rng(0).random(obs.coverage_map.shape, np.float32)
+    with torch.no_grad():
+        la, _ = learner.actor_forward(grid, torch.from_numpy(learner_vector(obs)), amp=False)
+        lb, _ = learner.actor_forward(grid, torch.from_numpy(learner_vector(other)), amp=False)
+    assert not torch.equal(la, lb)
+    bare = CoverageCore(env.replace(coverage_map=0), 1).reset(1)
+    with pytest.raises(ValueError, match=r"env\.coverage_map=0\) but the networks take 22"):
+        policy.act(bare, None)
 
 
 def test_sampled_policy_is_reproducible_and_inside_the_mask(tmp_path: Path) -> None:
