@@ -72,6 +72,11 @@ class CoverageParallelEnv(ParallelEnv):
         count min(V_tot, 255); vector = (row/(H-1), col/(W-1), coverage fraction, battery
         fraction (1 when unlimited)).
     - `"action_mask"`: `Box(int8, (5,))`, 1 = allowed, in the action order above.
+    - `"coverage_map"` (only with `coverage_map` = G > 0): `Box(float32, (2, G, G))` in [0, 1],
+      the agent's egocentric minimap of the whole grid (`Observation.coverage_map`): channel
+      0 the covered fraction, channel 1 the free fraction of each block of cells (rules in
+      `covermarl.env.comm`). With the default `comm_range=None` it is the team's coverage,
+      the information of the shared visits channel, beyond the window.
 
     **State** (`state()`, `state_space`): `Box(float32, (5*H*W + 2 + 3k,))` =
     concat(state_grid.ravel(), state_vector): channels (agents as 1 + index, dynamic
@@ -160,12 +165,14 @@ class CoverageParallelEnv(ParallelEnv):
             grid_high = np.empty((c, z, z), dtype=np.float32)
             grid_high[0], grid_high[1], grid_high[2] = 2.0, 1.0, 255.0
         high = np.concatenate([grid_high.ravel(), np.ones(self.core.vector_dim, np.float32)])
-        return spaces.Dict(
-            {
-                "observation": spaces.Box(0.0, high, dtype=np.float32),
-                "action_mask": spaces.Box(0, 1, (N_ACTIONS,), dtype=np.int8),
-            }
-        )
+        parts: dict[str, spaces.Space[Any]] = {
+            "observation": spaces.Box(0.0, high, dtype=np.float32),
+            "action_mask": spaces.Box(0, 1, (N_ACTIONS,), dtype=np.int8),
+        }
+        g = self.config.coverage_map
+        if g:
+            parts["coverage_map"] = spaces.Box(0.0, 1.0, (2, g, g), dtype=np.float32)
+        return spaces.Dict(parts)
 
     def _make_state_space(self) -> spaces.Box:
         _, h, w = self.core.state_shape
@@ -271,6 +278,8 @@ class CoverageParallelEnv(ParallelEnv):
             i = self._index[ag]
             flat = np.concatenate([o.grid[0, i].ravel(), o.vector[0, i]]).astype(np.float32)
             out[ag] = {"observation": flat, "action_mask": o.mask[0, i].astype(np.int8)}
+            if self.config.coverage_map:
+                out[ag]["coverage_map"] = o.coverage_map[0, i].copy()
         return out
 
     def _infos(self, agents: list[str], terms: np.ndarray) -> dict[str, dict[str, Any]]:

@@ -4,9 +4,12 @@
 and shows its E x k agents as E*k sub-envs, sub-env `e * k + i` = agent i of env e, so one
 shared policy (parameter sharing, the usual SB3 recipe for PettingZoo) acts for every agent:
 
-- observation: `Box(float32, (C*z*z + V,))`, the PettingZoo env's `"observation"` (window
-  channel-major, then the vector); the mask is not part of it but `action_masks()` (E*k, 5)
-  bool, which sb3-contrib's `MaskablePPO` reads (also through `env_method("action_masks")`).
+- observation: `Box(float32, (C*z*z + V + M,))`: the PettingZoo env's `"observation"`
+  (window channel-major, then the vector), then with `coverage_map` = G its
+  `"coverage_map"` flattened (M = 2 G G; M = 0 when off), i.e. the window and
+  `covermarl.buffers.schema.learner_vector`, what covermarl's learners read. The mask is
+  not part of it but `action_masks()` (E*k, 5) bool, which sb3-contrib's `MaskablePPO`
+  reads (also through `env_method("action_masks")`).
 - action: `Discrete(5)`; a masked action raises `ValueError` unless the config has
   `invalid_action="noop"`.
 - reward: the agent's own reward. An agent whose battery ran empty keeps its sub-env until
@@ -35,6 +38,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from covermarl.buffers.schema import learner_vector, obs_dims
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.env.pettingzoo import CoverageParallelEnv
@@ -50,13 +54,15 @@ except ImportError as err:  # pragma: no cover - depends on the install
 
 
 def flat_observations(obs: Observation) -> np.ndarray:
-    """(E*k, C*z*z + V) float32: each agent's window (channel-major) then its vector, the
-    layout of the PettingZoo env's `"observation"`."""
+    """(E*k, C*z*z + V + M) float32: each agent's window (channel-major) then its
+    `learner_vector` (the vector, then the flattened coverage map when on): the PettingZoo
+    env's `"observation"`, followed by its `"coverage_map"` raveled."""
     e, k = obs.grid.shape[:2]
     grid = obs.grid.reshape(e * k, -1)
-    out = np.empty((e * k, grid.shape[1] + obs.vector.shape[2]), dtype=np.float32)
+    vector = learner_vector(obs)
+    out = np.empty((e * k, grid.shape[1] + vector.shape[2]), dtype=np.float32)
     out[:, : grid.shape[1]] = grid
-    out[:, grid.shape[1] :] = obs.vector.reshape(e * k, -1)
+    out[:, grid.shape[1] :] = vector.reshape(e * k, -1)
     return out
 
 
@@ -116,6 +122,12 @@ class CoverageVecEnv(VecEnv):
         self.views = [AgentView(self, i // k, i % k) for i in range(n)]
         obs_space = CoverageParallelEnv(config=config).observation_space("agent_0")
         box = obs_space["observation"]
+        assert isinstance(box, spaces.Box)
+        if "coverage_map" in obs_space.spaces:  # fractions in [0, 1] after window and vector
+            cmap = obs_space["coverage_map"]
+            assert isinstance(cmap, spaces.Box)
+            high = np.concatenate([box.high, cmap.high.ravel()])
+            box = spaces.Box(np.zeros_like(high), high, dtype=np.float32)
         super().__init__(n, box, spaces.Discrete(N_ACTIONS))
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(n, dtype=np.float64)
@@ -252,7 +264,7 @@ class SB3Policy:
     agent acts through the shared network on its flat observation, masked; greedy (argmax of
     the masked distribution) or sampled from it with a seeded generator. The observation
     normalisation saved beside the model (`vecnormalize_path`) is applied when present.
-    Decentralized: reads only `obs.grid`, `obs.vector` and `obs.mask`."""
+    Decentralized: reads only `obs.grid`, `obs.vector`, `obs.coverage_map` and `obs.mask`."""
 
     def __init__(
         self, path: str | Path, seed: int = 0, sample: bool = False, device: str = "cpu"
@@ -280,13 +292,13 @@ class SB3Policy:
 
     def check_fits(self, config: EnvConfig) -> str | None:
         """None if this model can act in `config`'s env, else what differs."""
-        dim = int(np.prod(CoverageCore(config, 1).grid_shape)) + (
-            2 if config.observation == "pil" else 4
-        )
+        d = obs_dims(config)
+        dim = int(np.prod(d.grid_shape)) + d.learner_vector_dim
         if dim != self.obs_dim:
             return (
                 f"observation size {dim} (observation={config.observation}, window="
-                f"{config.window}) but the model takes {self.obs_dim}"
+                f"{config.window}, coverage_map={config.coverage_map}) but the model takes "
+                f"{self.obs_dim}"
             )
         return None
 

@@ -42,6 +42,17 @@ CONFIGS: list[dict[str, Any]] = [
         "dynamic_starts": [[2, 1]],
         "max_steps": 20,
     },
+    # the coverage minimap as an extra observation key (a finite comm range: own knowledge)
+    {
+        "height": 7,
+        "width": 6,
+        "n_static_obstacles": 4,
+        "n_agents": 2,
+        "n_dynamic_obstacles": 1,
+        "coverage_map": 3,
+        "comm_range": 1,
+        "max_steps": 25,
+    },
 ]
 
 
@@ -115,6 +126,28 @@ def test_observation_layout_spaces_and_infos() -> None:
         terms = [info[f"reward_{n}"] for n in REWARD_TERMS]
         assert rew[a] == pytest.approx(sum(terms))
         assert info["coverage"] == pytest.approx(3 / 33)
+
+
+def test_the_coverage_map_key_is_the_cores_minimap() -> None:
+    assert (
+        "coverage_map"
+        not in covermarl.parallel_env(**CONFIGS[0]).observation_space("agent_0").spaces
+    )
+    env = covermarl.parallel_env(**CONFIGS[4])
+    space = env.observation_space("agent_0")["coverage_map"]
+    assert space.shape == (2, 3, 3) and space.dtype == np.float32
+    obs, _ = env.reset(seed=4)
+    core = CoverageCore(env.config, 1)
+    o = core.reset(4)
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        for i, a in enumerate(env.possible_agents):
+            assert env.observation_space(a).contains(obs[a])
+            assert np.array_equal(obs[a]["coverage_map"], o.coverage_map[0, i])
+        actions = sample(env, obs, rng)
+        obs = env.step(actions)[0]
+        o = core.step(np.array([[actions[a] for a in env.possible_agents]])).obs
+    assert any(obs[a]["coverage_map"][0].sum() > 0 for a in obs)
 
 
 def test_dead_agent_is_removed_then_the_episode_ends() -> None:

@@ -65,6 +65,28 @@ def test_sub_envs_are_agents_and_match_the_pettingzoo_env() -> None:
     }
 
 
+def test_the_flat_observation_ends_with_the_coverage_map_when_on() -> None:
+    config = SMALL.replace(coverage_map=3)
+    vec = CoverageVecEnv(config, num_envs=2)
+    plain = CoverageVecEnv(SMALL, num_envs=2).observation_space.shape[0]
+    assert vec.observation_space.shape == (plain + 2 * 3 * 3,)
+    vec.seed(3)
+    obs = vec.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        obs = vec.step(masked_random(vec, rng))[0]
+    cmap = vec.core.last_obs.coverage_map.reshape(4, -1)
+    assert np.array_equal(obs[:, plain:], cmap) and (cmap > 0).any()
+    assert all(vec.observation_space.contains(o) for o in obs)
+    pz, _ = CoverageParallelEnv(config=config).reset(seed=3)
+    vec.seed(3)
+    first = vec.reset()
+    for i in range(2):  # sub-env i = agent i of env 0 (seed 3): the PettingZoo keys, in order
+        o = pz[f"agent_{i}"]
+        want = np.concatenate([o["observation"], o["coverage_map"].ravel()])
+        assert np.array_equal(first[i], want)
+
+
 def test_episode_ends_keep_the_final_infos_and_terminal_observation() -> None:
     vec = CoverageVecEnv(SMALL, num_envs=2)
     vec.seed(0)
@@ -150,6 +172,8 @@ def test_maskable_ppo_trains_a_few_hundred_steps_and_evaluates(tmp_path: Path) -
     evaluate_policy(sampled, SMALL, 2, seed=0, progress=False)  # masked actions would raise
     with pytest.raises(IncompatiblePolicyError, match="observation size"):
         resolve_policy(f"sb3:{path}", SMALL.replace(window=7), seed=0)
+    with pytest.raises(IncompatiblePolicyError, match="coverage_map=3"):
+        resolve_policy(f"sb3:{path}", SMALL.replace(coverage_map=3), seed=0)
     with pytest.raises(PolicySpecError, match="no SB3 model file"):
         resolve_policy(f"sb3:{tmp_path / 'missing.zip'}", SMALL)
 
