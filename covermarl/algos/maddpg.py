@@ -40,7 +40,7 @@ the exact next-step hidden state, except right after an in-window episode start 
 new episode's first observation is skipped (one approximate target per episode start).
 
 The actors (and the curiosity module) read the window ``grid`` and
-`covermarl.buffers.schema.learner_vector`: the local vector, then the flattened coverage
+`covermarl.env.types.learner_vector`: the local vector, then the flattened coverage
 minimap when `EnvConfig.coverage_map` is on (what the replay stores as ``vector``).
 
 Every loss is checked for NaN/inf before its optimizer step: :class:`NonFiniteLossError`
@@ -65,9 +65,9 @@ from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_arg
 from covermarl.algos.maddpg_replay import Batch, MADDPGReplay
 from covermarl.buffers.config import ReplayConfig
 from covermarl.buffers.schema import ObsDims as Dims
-from covermarl.buffers.schema import learner_vector, obs_dims
+from covermarl.buffers.schema import obs_dims
 from covermarl.config_io import validate
-from covermarl.env.types import Observation
+from covermarl.env.types import Observation, learner_vector
 from covermarl.exploration.curiosity import CuriosityConfig, CuriosityLoss, CuriosityModule
 from covermarl.models import build_actor, build_critic
 from covermarl.models.config import ModelConfig

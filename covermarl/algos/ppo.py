@@ -8,7 +8,7 @@ One learner, two names (`PPOConfig.name`):
 - ``ippo``: the value is ``V(o_i)`` on the agent's own observation (de Witt et al. 2020).
 
 Both act from the agent's own observation only (decentralised execution): the window
-``grid`` and `covermarl.buffers.schema.learner_vector` (``vector``, then the flattened
+``grid`` and `covermarl.env.types.learner_vector` (``vector``, then the flattened
 ``coverage_map`` when `EnvConfig.coverage_map` is on; see docs/ppo.md). Reading order:
 `PPOConfig` (every knob, validated) -> `PPOLearner.act` (masked categorical over the
 actor's logits) -> `PPOLearner.update` (intrinsic reward -> GAE with truncation bootstrap ->
@@ -30,10 +30,10 @@ from torch import nn
 from covermarl.algos import ppo_ops as ops
 from covermarl.algos.base import NonFiniteLossError
 from covermarl.buffers.rollout import RolloutBuffer
-from covermarl.buffers.schema import learner_vector, obs_dims
+from covermarl.buffers.schema import obs_dims
 from covermarl.config_io import ConfigError, from_dict, to_dict
 from covermarl.env.config import EnvConfig
-from covermarl.env.types import N_ACTIONS, Observation, World
+from covermarl.env.types import N_ACTIONS, Observation, World, learner_vector
 from covermarl.exploration.curiosity import CuriosityModule
 from covermarl.models.ppo_nets import ObsCritic, PPOActor, StateCritic
 

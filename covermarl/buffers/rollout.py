@@ -13,7 +13,7 @@ agents. Shapes (T = `length`, E = `num_envs`, k = `n_agents`)::
     last_value (E,k) f32       V of the observation after the last step
     last_grid, last_vector     that observation's local part (for curiosity's o_{t+1})
 
-`vector` is `covermarl.buffers.schema.learner_vector` of each observation: the env's vector,
+`vector` is `covermarl.env.types.learner_vector` of each observation: the env's vector,
 then the M = 2 G G floats of the flattened coverage map with `env.coverage_map` = G (M = 0,
 the plain vector, when off).
 
@@ -25,8 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from covermarl.buffers.schema import learner_vector
-from covermarl.env.types import Observation, StepResult
+from covermarl.env.types import Observation, StepResult, learner_vector
 
 __all__ = ["RolloutBuffer"]
 

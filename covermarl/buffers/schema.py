@@ -8,7 +8,7 @@ Per env (k agents, window z, C channels, H x W map, S = 2 + 3k, G = `env.coverag
 | key | shape | dtype |
 | --- | --- | --- |
 | grid, next_grid | (k, C, z, z) | uint8 |
-| vector, next_vector | (k, V + M) | float32 (`learner_vector`; M = 2 G G, 0 when off) |
+| vector, next_vector | (k, V + M) | float32 (`env.types.learner_vector`; M = 2 G G or 0) |
 | mask, next_mask | (k, 5) | bool |
 | state_grid, next_state_grid | (5, H, W) | uint8 |
 | state_vector, next_state_vector | (S,) | float32 |
@@ -26,9 +26,9 @@ from typing import Any
 import numpy as np
 
 from covermarl.env.config import EnvConfig
-from covermarl.env.types import N_ACTIONS, Observation
+from covermarl.env.types import N_ACTIONS
 
-__all__ = ["ObsDims", "learner_vector", "obs_dims", "transition_specs"]
+__all__ = ["ObsDims", "obs_dims", "transition_specs"]
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,8 @@ class ObsDims:
 
     @property
     def learner_vector_dim(self) -> int:
-        """V + M: width of `learner_vector`, the vector input of actors and local critics."""
+        """V + M: width of `covermarl.env.types.learner_vector`, the vector input of actors
+        and local critics."""
         return self.vector_dim + self.coverage_map_dim
 
 
@@ -67,32 +68,6 @@ def obs_dims(env: EnvConfig) -> ObsDims:
         n_agents=env.n_agents,
         coverage_map_dim=2 * env.coverage_map**2,
     )
-
-
-def learner_vector(obs: Observation, width: int | None = None) -> np.ndarray:
-    """(E,k,V+M) float32: each agent's `vector` followed by its flattened `coverage_map`
-    (channel-major, M = 2 G G): the one vector input of every learner's actor (and local
-    critic, curiosity module, stored transitions). `obs.vector` itself when the map is off,
-    so networks, storage and numbers are exactly those of a config without it.
-
-    ``width``: the `ObsDims.learner_vector_dim` the networks were built for; another width
-    raises ValueError naming `env.coverage_map` (a policy trained with a map, played
-    without one, or the reverse)."""
-    cmap = obs.coverage_map
-    if cmap.shape[-1] == 0:
-        out = obs.vector
-    else:
-        e, k = obs.vector.shape[:2]
-        out = np.concatenate([obs.vector, cmap.reshape(e, k, -1)], axis=-1)
-    if width is not None and out.shape[-1] != width:
-        g = cmap.shape[-1]
-        raise ValueError(
-            f"the observation's learner vector has {out.shape[-1]} floats (vector "
-            f"{obs.vector.shape[-1]} + 2x{g}x{g} coverage map, env.coverage_map={g}) but the "
-            f"networks take {width}: play the policy on an env with the env.coverage_map "
-            "it was trained with"
-        )
-    return out
 
 
 def transition_specs(env: EnvConfig) -> dict[str, tuple[tuple[int, ...], Any]]:

@@ -108,6 +108,34 @@ class Observation:
         return Observation(**{k: v.copy() for k, v in self.__dict__.items()})
 
 
+def learner_vector(obs: Observation, width: int | None = None) -> np.ndarray:
+    """(E,k,V+M) float32: each agent's `vector` followed by its flattened `coverage_map`
+    (channel-major, M = 2 G G): the one vector input of every learner's actor (and local
+    critic, curiosity module, stored transitions). `obs.vector` itself when the map is off,
+    so networks, storage and numbers are exactly those of a config without it.
+
+    Lives here, beside `Observation`, so the env's adapters (SB3) and the learners share it;
+    `covermarl.buffers.schema.ObsDims` has its widths (`coverage_map_dim`,
+    `learner_vector_dim`). ``width``: the width the networks were built for; another width
+    raises ValueError naming `env.coverage_map` (a policy trained with a map, played
+    without one, or the reverse)."""
+    cmap = obs.coverage_map
+    if cmap.shape[-1] == 0:
+        out = obs.vector
+    else:
+        e, k = obs.vector.shape[:2]
+        out = np.concatenate([obs.vector, cmap.reshape(e, k, -1)], axis=-1)
+    if width is not None and out.shape[-1] != width:
+        g = cmap.shape[-1]
+        raise ValueError(
+            f"the observation's learner vector has {out.shape[-1]} floats (vector "
+            f"{obs.vector.shape[-1]} + 2x{g}x{g} coverage map, env.coverage_map={g}) but the "
+            f"networks take {width}: play the policy on an env with the env.coverage_map "
+            "it was trained with"
+        )
+    return out
+
+
 @dataclass
 class StepResult:
     """Outcome of one batched step.

@@ -20,7 +20,7 @@ docs/ppo.md for the measured trade-off)::
     ObsCritic (IPPO):       encoder on the agent's own observation -> Linear(hidden) ReLU
                             -> Linear(1)
 
-``vector`` is the learner's vector input, `covermarl.buffers.schema.learner_vector`: the
+``vector`` is the learner's vector input, `covermarl.env.types.learner_vector`: the
 env's vector, then (with `EnvConfig.coverage_map` = G) the 2 G G floats of the agent's
 flattened coverage minimap, so the map enters next to the vector: after the flattened grid
 (mlp) or after the conv flatten (cnn).

@@ -17,9 +17,8 @@ from typing import Any
 import numpy as np
 
 from covermarl.buffers import Storage
-from covermarl.buffers.schema import learner_vector
 from covermarl.env.core import CoverageCore
-from covermarl.env.types import Observation, StepResult
+from covermarl.env.types import Observation, StepResult, learner_vector
 
 __all__ = ["Collector", "EpisodeStats"]
 

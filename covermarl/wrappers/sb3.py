@@ -7,7 +7,7 @@ shared policy (parameter sharing, the usual SB3 recipe for PettingZoo) acts for 
 - observation: `Box(float32, (C*z*z + V + M,))`: the PettingZoo env's `"observation"`
   (window channel-major, then the vector), then with `coverage_map` = G its
   `"coverage_map"` flattened (M = 2 G G; M = 0 when off), i.e. the window and
-  `covermarl.buffers.schema.learner_vector`, what covermarl's learners read. The mask is
+  `covermarl.env.types.learner_vector`, what covermarl's learners read. The mask is
   not part of it but `action_masks()` (E*k, 5) bool, which sb3-contrib's `MaskablePPO`
   reads (also through `env_method("action_masks")`).
 - action: `Discrete(5)`; a masked action raises `ValueError` unless the config has
@@ -38,12 +38,11 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from covermarl.buffers.schema import learner_vector, obs_dims
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.env.pettingzoo import CoverageParallelEnv
 from covermarl.env.render import rgb_frame
-from covermarl.env.types import N_ACTIONS, Observation, StepResult
+from covermarl.env.types import N_ACTIONS, Observation, StepResult, learner_vector
 from covermarl.wrappers import missing_extra
 
 try:
@@ -292,8 +291,8 @@ class SB3Policy:
 
     def check_fits(self, config: EnvConfig) -> str | None:
         """None if this model can act in `config`'s env, else what differs."""
-        d = obs_dims(config)
-        dim = int(np.prod(d.grid_shape)) + d.learner_vector_dim
+        core = CoverageCore(config, 1)
+        dim = int(np.prod(core.grid_shape)) + core.vector_dim + 2 * config.coverage_map**2
         if dim != self.obs_dim:
             return (
                 f"observation size {dim} (observation={config.observation}, window="

@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from covermarl.buffers.rollout import RolloutBuffer
-from covermarl.buffers.schema import learner_vector, obs_dims
+from covermarl.buffers.schema import obs_dims
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
+from covermarl.env.types import learner_vector
 
 
 def small_env() -> EnvConfig:

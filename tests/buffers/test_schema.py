@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covermarl.buffers.schema import learner_vector, obs_dims, transition_specs
+from covermarl.buffers.schema import obs_dims, transition_specs
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
+from covermarl.env.types import learner_vector
 
 
 @pytest.mark.parametrize("observation", ["pil", "etr"])

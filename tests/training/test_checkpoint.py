@@ -11,8 +11,8 @@ import torch
 from training_helpers import tiny_config
 
 from covermarl.algos.maddpg import MADDPG, NonFiniteLossError
-from covermarl.buffers.schema import learner_vector
 from covermarl.env.core import CoverageCore
+from covermarl.env.types import learner_vector
 from covermarl.training.checkpoint import CheckpointError, load_policy, read_checkpoint
 from covermarl.training.config import ExperimentConfig
 from covermarl.training.off_policy import Trainer, train
