@@ -10,9 +10,11 @@ from unittest import mock
 import numpy as np
 import pytest
 import torch
+import yaml
 
 from covermarl.algos import ppo as ppo_mod
 from covermarl.algos.base import NonFiniteLossError
+from covermarl.cli import main as cli_main
 from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
 from covermarl.env.core import CoverageCore
 from covermarl.evaluation.evaluate import evaluate_policy
@@ -156,7 +158,7 @@ def test_resume_at_a_rollout_boundary_is_bit_identical(tmp_path: Path) -> None:
 
 
 def test_a_run_with_a_coverage_map_trains_resumes_identically_and_evaluates(
-    tmp_path: Path,
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     cfg = load_run_config(None, [*TINY, "env.height=6", "env.width=6", "env.coverage_map=3"])
     full = train(cfg, tmp_path / "full", progress=False, tensorboard=False)
@@ -185,6 +187,17 @@ def test_a_run_with_a_coverage_map_trains_resumes_identically_and_evaluates(
     bare = CoverageCore(env.replace(coverage_map=0), 1).reset(1)
     with pytest.raises(ValueError, match=r"env\.coverage_map"):
         policy.act(bare)
+    # the command line renders it on its run's config, and refuses an env without the map
+    run_cfg = str(tmp_path / "full" / "config.yaml")
+    gif = tmp_path / "ep.gif"
+    argv = ["render", "--policy", str(tmp_path / "full" / "last.pt"), "--config", run_cfg]
+    assert cli_main([*argv, "--out", str(gif)]) == 0 and gif.stat().st_size > 0
+    no_map = load_yaml(run_cfg)
+    no_map["env"]["coverage_map"] = 0
+    (tmp_path / "no_map.yaml").write_text(yaml.safe_dump(no_map))
+    argv[-1] = str(tmp_path / "no_map.yaml")
+    assert cli_main([*argv, "--out", str(gif)]) == 2
+    assert "coverage_map: trained 3, evaluation 0" in capsys.readouterr().err
 
 
 def test_a_nan_loss_stops_the_run_naming_it_and_keeps_last_pt(tmp_path: Path) -> None:
