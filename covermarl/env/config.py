@@ -12,7 +12,7 @@ from covermarl.config_io import ConfigError, configs_dir, from_dict, load_yaml, 
 MapGenerator = Literal["random", "warehouse"]
 ObservationKind = Literal["pil", "etr"]
 InvalidAction = Literal["raise", "noop"]
-ExtraReward = Literal["team_cover"]
+ExtraReward = Literal["team_cover", "step_cost"]
 """Names of the extra reward terms (`covermarl.env.rewards.EXTRA_REWARDS`, which is checked to
 hold exactly these at import)."""
 
@@ -122,7 +122,8 @@ class EnvConfig:
     extra_rewards: tuple[ExtraReward, ...] = ()
     """Reward terms beyond the paper's four, by name (`covermarl.env.rewards.EXTRA_REWARDS`),
     each added to the reward and appended to `StepResult.reward_terms` in this order; () = the
-    paper's reward. `team_cover`: every active agent gets the team's newly covered cells."""
+    paper's reward. `team_cover`: every active agent gets the team's newly covered cells;
+    `step_cost`: every active agent pays 1 per step until the episode ends (a makespan cost)."""
     extra_reward_coefs: tuple[float, ...] = ()
     """Coefficient (>= 0) of each `extra_rewards` term, same length and order."""
 

@@ -131,6 +131,7 @@ class CoverageCore(ObstacleWalk, AgentMoves, ObservationViews):
        | term | value |
        | --- | --- |
        | team_cover | + the number of cells the whole team newly covered this step |
+       | step_cost  | -1 every step until the episode ends (all covered or truncated) |
 
        Agents whose battery was already empty get 0 on every term. Total = sum of terms;
        `StepResult.reward_terms` is (E,k,4+n) with names `reward_terms` (an attribute).

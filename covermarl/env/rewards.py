@@ -165,7 +165,20 @@ def team_cover_reward(ctx: StepContext) -> np.ndarray:
     return np.where(ctx.active, gained[:, None], np.float32(0.0))
 
 
-EXTRA_REWARDS: dict[str, ExtraTerm] = {"team_cover": team_cover_reward}
+def step_cost_reward(ctx: StepContext) -> np.ndarray:
+    """R_step_cost = -1 for every active agent, every step the episode runs: the team's
+    makespan as a cost. The paper's energy term charges a NoOp less than a move over covered
+    cells plus its overlap penalty, so an agent far from the last uncovered cells does best
+    by parking; this term pays for the wait instead and only ends when the episode does
+    (every free cell covered, or the time limit). 0 for agents that did not act.
+    (E,k) float32."""
+    return np.where(ctx.active, np.float32(-1.0), np.float32(0.0))
+
+
+EXTRA_REWARDS: dict[str, ExtraTerm] = {
+    "team_cover": team_cover_reward,
+    "step_cost": step_cost_reward,
+}
 """Name -> extra reward term (`EnvConfig.extra_rewards` picks from these)."""
 if set(EXTRA_REWARDS) != set(get_args(ExtraReward)):  # the config's choices are these names
     raise ImportError(

@@ -126,3 +126,27 @@ def test_pettingzoo_infos_carry_the_extra_terms() -> None:
             parts = [info[k] for k in keys[:5]]
             assert list(info) == list(keys)
             assert rewards[ag] == pytest.approx(sum(parts), abs=1e-5)
+
+
+def test_step_cost_charges_every_acting_agent_until_the_episode_ends() -> None:
+    """Literal rule: -coef for each agent whose battery was not empty before the step, in
+    every env still running before it; 0 once the env is done or the agent is depleted."""
+    fields = {"extra_rewards": ("team_cover", "step_cost"), "extra_reward_coefs": (0.75, 2.0)}
+    core = CoverageCore(EnvConfig(**BASE, **fields), num_envs=4, autoreset=False)
+    assert core.reward_terms == (*REWARD_TERMS, "team_cover", "step_cost")
+    obs = core.reset(5)
+    rng = np.random.default_rng(1)
+    seen_cost = seen_done_zero = seen_depleted_zero = False
+    for _ in range(BASE["max_steps"] + 2):  # runs past the horizon: frozen envs pay nothing
+        before = core.world.copy()
+        res = core.step(random_allowed_actions(obs.mask, rng))
+        obs = res.obs
+        for e in range(4):
+            for i in range(3):
+                acted = (not before.done[e]) and bool(before.alive[e, i])
+                assert res.reward_terms[e, i, 5] == (-2.0 if acted else 0.0)
+                seen_cost |= acted
+                seen_done_zero |= bool(before.done[e])
+                seen_depleted_zero |= (not before.done[e]) and not before.alive[e, i]
+        np.testing.assert_allclose(res.reward, res.reward_terms.sum(-1), atol=1e-5)
+    assert seen_cost and seen_done_zero and seen_depleted_zero
