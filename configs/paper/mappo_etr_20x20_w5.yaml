@@ -12,6 +12,10 @@ env:
   max_steps: 140
   observation: etr
   window: 5
+  # the learner also pays 3 per agent-step until the episode ends (a makespan cost): with the
+  # paper's reward alone the greedy policy parks once the last cells are far (docs/ppo.md)
+  extra_rewards: [step_cost]
+  extra_reward_coefs: [3.0]
 algo:
   name: mappo
   num_envs: 64
@@ -30,7 +34,7 @@ train:
   seed: 0
   torch_threads: 1
   max_cpu_minutes: 20
-  max_minutes: 65
+  max_minutes: 120  # wall cap for a loaded machine; the CPU budget above ends the run
   eval_every: 600  # training episodes (about 10 rollouts)
   eval_seed: 7  # progress checks' odd stream, not the final eval's
   eval_episodes: 50
