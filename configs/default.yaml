@@ -1,38 +1,42 @@
 # The README's main job (`covermarl demo`, `covermarl train --config configs/default.yaml`):
-# small enough to train in about 2-3 minutes on a 2-core CPU and clearly beat `random`.
-# 6x6 map, 2 agents, 4 static obstacles, 24-step episodes, ETR observations (visit counts in
-# the window) with the MLP actor/critic of the MADDPG baseline and shared parameters (fast).
-# Not a paper configuration: those live in configs/paper/.
+# MAPPO on the paper's 10x10 setting with the 9x9 window (the env and algo sections of
+# configs/paper/mappo_etr_10x10_w9.yaml: 3 agents, 15 static + 2 dynamic obstacles, 90-step
+# episodes, ETR observations), trained for 2 minutes of process CPU time (about 2 minutes of
+# wall time on an idle 2-core CPU; the lr and entropy schedules follow that budget, and
+# `max_minutes` caps the wait on a busy machine), then evaluated on the paper configs' 100
+# held-out maps of eval seed 1. The MADDPG demo it replaced: configs/tiny_maddpg.yaml.
 env:
-  height: 6
-  width: 6
-  n_static_obstacles: 4
+  height: 10
+  width: 10
+  n_static_obstacles: 15
   map_generator: random
-  n_agents: 2
-  n_dynamic_obstacles: 0
-  max_steps: 24
+  n_agents: 3
+  n_dynamic_obstacles: 2
+  max_steps: 90
   observation: etr
-  window: 3
+  window: 9
 algo:
-  share_parameters: true
-model:
-  actor: mlp
-  critic: mlp
-  actor_hidden: [64, 64]
-  critic_hidden: [128, 128]
-replay:
-  capacity: 20000
-  batch_size: 64
-curiosity:
-  enabled: false
+  name: mappo
+  num_envs: 128
+  rollout_length: 64
+  total_env_steps: 3000000  # the schedule's length; the CPU budget ends the run long before
+  epochs: 4
+  minibatches: 16
+  lr: 0.0005
+  gamma: 0.99
+  gae_lambda: 0.95
+  ent_coef: 0.01
+  ent_coef_final: 0.0
+  hidden: 256
+  critic_hidden: 256
 train:
-  episodes: 2500
-  num_envs: 8
-  warmup_steps: 500
-  updates_per_step: 1.0
-  eval_every: 250
-  eval_episodes: 40
-  checkpoint_every: 250
   seed: 0
+  torch_threads: 1
+  max_cpu_minutes: 2
+  max_minutes: 10
+  eval_every: 900  # training episodes (about 10 rollouts)
+  eval_seed: 7  # progress checks' odd stream, not the final eval's
+  eval_episodes: 50
 eval:
   episodes: 100
+  seed: 1

@@ -1,25 +1,92 @@
 """`covermarl demo`: the README's main job on its defaults.
 
-1. train `configs/default.yaml` (about 2-3 minutes on a 2-core CPU; `--episodes` to change);
-2. evaluate the best checkpoint against the `random` and `greedy` planners on the same
-   held-out maps (odd seed stream, never seen in training);
+1. train `configs/default.yaml` (MAPPO on the paper's 10x10 setting, 9x9 window, for 2 CPU
+   minutes; `--config` takes any experiment YAML and the learner picks the loop, on-policy
+   `covermarl.training.on_policy` or off-policy `covermarl.training.off_policy`, as in
+   `covermarl train`);
+2. evaluate the best checkpoint (greedy and sampled) against the `random` and `greedy`
+   planners on the same held-out maps (odd seed stream, never seen in training);
 3. write pictures to `--out` (default `runs/demo`): `curves.png` (reward and coverage over
    training), `coverage_curves.png` (coverage vs step, all policies), `heatmap.png` (mean
    visits per cell of the learned policy), `episode.gif` (one held-out episode);
 4. print a summary table and write `demo_summary.json`.
+
+Re-running on a folder that holds a finished run evaluates it again instead of retraining.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from covermarl.checks import input_file, output_dir, positive_int
 from covermarl.config_io import configs_dir
+from covermarl.errors import UsageError
 from covermarl.io import write_json_atomic
 
+if TYPE_CHECKING:
+    from covermarl.training.config import ExperimentConfig
+
 __all__ = ["add_arguments", "demo", "run"]
+
+
+def _train_off_policy(
+    config: ExperimentConfig, out: Path, episodes: int | None, progress: bool
+) -> dict[str, Any]:
+    """Train or extend an off-policy run to `episodes` (default `train.episodes`); a run
+    that already has them is only re-loaded."""
+    from covermarl.training.checkpoint import read_checkpoint
+    from covermarl.training.off_policy import train
+
+    resume = (out / "last.pt").exists()
+    target = episodes or config.train.episodes
+    done = read_checkpoint(out / "last.pt")["trainer"]["episodes_done"] if resume else 0
+    summary = train(config, out, resume=resume, episodes=max(done, target), progress=progress,
+                    final_eval=False)  # fmt: skip
+    return {"episodes": summary["episodes"], "wall_s": summary["wall_s"], "cpu_s": None,
+            "trained": done < target}  # fmt: skip
+
+
+def _train_on_policy(
+    config: ExperimentConfig, out: Path, episodes: int | None, progress: bool
+) -> dict[str, Any]:
+    """Train an on-policy run, finish an interrupted one, or (finished: schedule done or
+    budget spent) only read it back. Its schedule is fixed when it starts (lr and entropy
+    anneal over it), so `episodes` beyond it is a `UsageError`, not an extension."""
+    from covermarl.training.checkpoint import CheckpointError, config_differences, read_checkpoint
+    from covermarl.training.on_policy import checkpoint_progress, train
+
+    last = out / "last.pt"
+    if not last.exists():
+        s = train(config, out, episodes=episodes, progress=progress, final_eval=False)
+        return {"episodes": s["episodes"], "wall_s": s["wall_s"],
+                "cpu_s": s["train_cpu_seconds"], "trained": True}  # fmt: skip
+    data = read_checkpoint(last)
+    run_cfg = data["config_obj"]
+    have = run_cfg.algo.total_env_steps
+    if episodes is not None and episodes * config.env.max_steps > have:
+        raise UsageError(
+            f"--out {out} holds an on-policy run of {have} env steps "
+            f"({have // config.env.max_steps} full-length episodes); its lr / entropy schedule "
+            f"and budget were fixed when it started, so --episodes {episodes} cannot extend it: "
+            f"use a new --out"
+        )
+    config = config.replace(algo=replace(config.algo, total_env_steps=have))
+    diffs = config_differences(run_cfg, config)
+    if diffs:
+        raise CheckpointError(
+            f"{last} was written for another config; differing keys: {diffs} (use a new --out)"
+        )
+    done, finished = checkpoint_progress(data)
+    if finished:
+        tr = data["trainer"]
+        return {"episodes": done, "wall_s": float(tr["wall_s"]), "cpu_s": float(tr["cpu_s"]),
+                "trained": False}  # fmt: skip
+    s = train(config, out, resume=True, progress=progress, final_eval=False)
+    return {"episodes": s["episodes"], "wall_s": s["wall_s"], "cpu_s": s["train_cpu_seconds"],
+            "trained": True}  # fmt: skip
 
 
 def demo(
@@ -31,38 +98,46 @@ def demo(
     progress: bool = True,
 ) -> dict[str, Any]:
     """Train, evaluate against random and greedy, draw pictures; returns the summary dict
-    (`run_dir`, `coverage_pct` per policy, `pictures`, `train_wall_s`).
+    (`run_dir`, `learner`, `coverage_pct` per policy, `pictures`, `train_wall_s`,
+    `train_cpu_s` (on-policy), `trained`: whether this call trained).
 
-    A folder that already holds a finished demo run is trained further only if `episodes`
-    exceeds what it has; otherwise it is evaluated again (so the command is re-runnable).
+    A folder that already holds a finished demo run is evaluated again, not retrained. An
+    off-policy run is trained further if `episodes` exceeds what it has; an on-policy run's
+    schedule is fixed at its start (see `_train_on_policy`).
     """
+    import numpy as np
+
+    from covermarl.algos import learner_class
     from covermarl.evaluation.evaluate import evaluate_policy
+    from covermarl.evaluation.seeds import eval_seeds
     from covermarl.planners import make_planner
-    from covermarl.training.checkpoint import load_policy, read_checkpoint
+    from covermarl.training.checkpoint import load_policy
     from covermarl.training.config import load_experiment_config
-    from covermarl.training.off_policy import plot_training_curves, train
+    from covermarl.training.off_policy import plot_training_curves
     from covermarl.viz.plots import coverage_curves, curve_arrays, visitation_heatmap
     from covermarl.viz.render import render_episode_gif
 
     path = Path(config_path) if config_path is not None else configs_dir() / "default.yaml"
     config = load_experiment_config(path, list(overrides))
     out = Path(out)
-    resume = (out / "last.pt").exists()
-    if resume:
-        done = read_checkpoint(out / "last.pt")["trainer"]["episodes_done"]
-        episodes = max(done, episodes or config.train.episodes)
-    summary = train(config, out, resume=resume, episodes=episodes, progress=progress,
-                    final_eval=False)  # fmt: skip
+    on_policy = bool(learner_class(config.algo.name).on_policy)
+    fit = _train_on_policy if on_policy else _train_off_policy
+    trained = fit(config, out, episodes, progress)
     n_eval = eval_episodes or config.eval.episodes
-    learned, _ = load_policy(out)
-    policies: dict[str, Any] = {"learned (MADDPG)": learned}
+    ckpt = out / "best.pt" if (out / "best.pt").exists() else out / "last.pt"
+    label = f"learned ({config.algo.name.upper()})"
+    learned, _ = load_policy(ckpt)
+    sampled, _ = load_policy(ckpt, greedy=False)
+    if hasattr(sampled, "gen"):  # as the on-policy loop's final evaluation seeds it
+        sampled.gen.manual_seed(config.eval.seed)
+    policies: dict[str, Any] = {label: learned, f"{label[:-1]}, sampled)": sampled}
     for name in ("random", "greedy"):
         policies[name] = make_planner(name, config.env, config.eval.seed)
     reports: dict[str, Any] = {}
     for name, policy in policies.items():
         reports[name] = evaluate_policy(
             policy, config.env, n_eval, seed=config.eval.seed, policy_name=name,
-            record_visits=name.startswith("learned"),
+            record_visits=name == label,
         )  # fmt: skip
     pictures = {"curves": plot_training_curves(out)}
     pictures["coverage_curves"] = coverage_curves(
@@ -70,24 +145,27 @@ def demo(
         out / "coverage_curves.png",
         title=f"held-out coverage ({n_eval} maps)",
     )
-    vis = reports["learned (MADDPG)"]["visits"]
-    import numpy as np
-
+    vis = reports[label]["visits"]
     pictures["heatmap"] = visitation_heatmap(
         np.asarray(vis["mean"]), np.asarray(vis["static_fraction"]), out / "heatmap.png",
         title="learned policy: mean visits per cell",
     )  # fmt: skip
-    from covermarl.evaluation.seeds import eval_seeds
-
-    learned.reset()
+    # no reset needed: a Policy resets an env's state where `obs.first` (covermarl.policy)
     pictures["gif"] = render_episode_gif(
         learned, config.env, eval_seeds(config.eval.seed, 1)[0], out / "episode.gif"
     )
     result = {
         "run_dir": str(out),
-        "episodes": summary["episodes"],
-        "train_wall_s": summary["wall_s"],
+        "config": str(path),
+        "learner": config.algo.name,
+        "on_policy": on_policy,
+        "checkpoint": ckpt.name,
+        "trained": trained["trained"],
+        "episodes": trained["episodes"],
+        "train_wall_s": trained["wall_s"],
+        "train_cpu_s": trained["cpu_s"],
         "eval_episodes": n_eval,
+        "eval_seed": config.eval.seed,
         "coverage_pct": {
             n: {
                 "mean": r["summary"]["coverage_pct"]["mean"],
@@ -109,8 +187,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", help="experiment YAML (default configs/default.yaml)")
     parser.add_argument("--out", default="runs/demo", help="output folder (default runs/demo)")
     parser.add_argument(
-        "--episodes", type=positive_int, help="training episodes (default: the config's)"
-    )
+        "--episodes", type=positive_int,
+        help="training episodes (default: the config's; on-policy: algo.total_env_steps = N x "
+        "env.max_steps, the config's CPU / wall budget still applies)",
+    )  # fmt: skip
     parser.add_argument("--eval-episodes", type=positive_int, help="held-out episodes per policy")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -123,11 +203,16 @@ def run(args: argparse.Namespace) -> int:
         input_file(args.config, "--config")
     res = demo(args.config, args.out, args.episodes, args.eval_episodes,
                tuple(args.overrides), progress=not args.no_progress)  # fmt: skip
-    print(f"\ncovermarl demo: {res['episodes']} training episodes in {res['train_wall_s']:.0f} s")
+    cpu = "" if res["train_cpu_s"] is None else f", {res['train_cpu_s']:.0f} CPU s"
+    how = "trained" if res["trained"] else "already trained (evaluated again)"
+    print(
+        f"\ncovermarl demo: {res['learner']} {how}: {res['episodes']} training episodes in "
+        f"{res['train_wall_s']:.0f} s{cpu}"
+    )
     print(f"held-out coverage over {res['eval_episodes']} maps (mean, 95% CI):")
     for name, c in res["coverage_pct"].items():
         lo, hi = c["ci95"]
         ci = "" if lo is None else f"  [{lo:.1f}, {hi:.1f}]"
-        print(f"  {name:<18} {c['mean']:6.1f}%{ci}")
+        print(f"  {name:<26} {c['mean']:6.1f}%{ci}")
     print("pictures: " + ", ".join(res["pictures"].values()))
     return 0

@@ -63,7 +63,15 @@ from covermarl.training.config import (
 from covermarl.training.logger import MetricsLogger
 from covermarl.training.off_policy import plot_training_curves
 
-__all__ = ["Collector", "collect", "load_run_config", "make_buffer", "make_collector", "train"]
+__all__ = [
+    "Collector",
+    "checkpoint_progress",
+    "collect",
+    "load_run_config",
+    "make_buffer",
+    "make_collector",
+    "train",
+]
 
 load_run_config = load_experiment_config
 """Kept for the on-policy command line's callers: configs are `ExperimentConfig`s."""
@@ -142,6 +150,28 @@ def _budget_fraction(config: ExperimentConfig, updates_done: int, wall: float, c
     if tc.max_cpu_minutes is not None:
         frac = max(frac, cpu / (60 * tc.max_cpu_minutes))
     return frac
+
+
+def checkpoint_progress(data: dict[str, Any]) -> tuple[int, bool]:
+    """(episodes done, finished) of an on-policy `last.pt` as `read_checkpoint` returns it.
+
+    Finished: the env-step schedule is done, or a `train.max_minutes` / `max_cpu_minutes`
+    budget is spent (a resume would stop after one more rollout), so a caller such as
+    `covermarl demo` can evaluate the run again instead of training it further.
+
+    Raises:
+        CheckpointError: the checkpoint holds no on-policy training state.
+    """
+    try:
+        config: ExperimentConfig = data["config_obj"]
+        state, updates = data["trainer"], int(data["learner"]["updates_done"])
+        episodes = len(data["collector"]["episode_coverage"])
+        wall, cpu = float(state["wall_s"]), float(state["cpu_s"])
+    except (KeyError, TypeError) as err:
+        raise CheckpointError(
+            f"checkpoint {data.get('path')} has no on-policy training state: missing {err}"
+        ) from err
+    return episodes, _budget_fraction(config, updates, wall, cpu) >= 1
 
 
 def _payload(
