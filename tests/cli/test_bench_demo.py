@@ -1,4 +1,5 @@
-"""`covermarl bench train` and `covermarl demo` on tiny settings (seconds)."""
+"""`covermarl bench train` and `covermarl demo` on tiny settings (seconds): the demo on an
+off-policy (MADDPG) and an on-policy (MAPPO) config, and its re-run behaviour."""
 
 from __future__ import annotations
 
@@ -10,8 +11,12 @@ import torch
 import yaml
 
 from covermarl.cli import main
+from covermarl.evaluation.evaluate import evaluate_policy
+from covermarl.training import on_policy
 from covermarl.training.bench import bench_train
-from covermarl.training.config import ExperimentConfig
+from covermarl.training.checkpoint import load_policy, read_checkpoint
+from covermarl.training.config import ExperimentConfig, load_experiment_config
+from covermarl.training.logger import read_csv
 
 torch.set_num_threads(1)
 
@@ -98,21 +103,129 @@ def test_bench_train_stages_and_naive_reference(tmp_path: Path) -> None:
         bench_train(ExperimentConfig.from_dict(TINY), 1, 1, variants=("both",))
 
 
-def test_demo_trains_evaluates_and_draws(
+PICTURES = ("curves.png", "coverage_curves.png", "heatmap.png", "episode.gif")
+
+
+def _call(argv: list[str]) -> int:
+    """The CLI in-process -> exit status (argparse errors exit via SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    return {n: (out / n).read_bytes() for n in ("last.pt", "best.pt", "episodes.csv")}
+
+
+def test_demo_off_policy_trains_evaluates_and_draws(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     cfg = tmp_path / "c.yaml"
     cfg.write_text(yaml.safe_dump(TINY))
     out = tmp_path / "demo"
-    rc = main(["demo", "--config", str(cfg), "--out", str(out), "--episodes", "8",
-               "--eval-episodes", "4", "--no-progress"])  # fmt: skip
-    assert rc == 0
-    for name in ("curves.png", "coverage_curves.png", "heatmap.png", "episode.gif",
-                 "demo_summary.json", "best.pt"):  # fmt: skip
+    argv = ["demo", "--config", str(cfg), "--out", str(out), "--eval-episodes", "4",
+            "--no-progress", "--episodes", "8"]  # fmt: skip
+    assert main(argv) == 0
+    for name in (*PICTURES, "demo_summary.json", "best.pt"):
         assert (out / name).is_file(), name
     summary = json.loads((out / "demo_summary.json").read_text())
-    assert set(summary["coverage_pct"]) == {"learned (MADDPG)", "random", "greedy"}
-    assert "greedy" in capsys.readouterr().out
+    assert (summary["learner"], summary["on_policy"], summary["trained"]) == ("maddpg", False, True)
+    assert set(summary["coverage_pct"]) == {
+        "learned (MADDPG)", "learned (MADDPG, sampled)", "random", "greedy"
+    }  # fmt: skip
+    assert summary["episodes"] == 8
+    assert "learned (MADDPG)" in capsys.readouterr().out
     # re-runnable: a second call evaluates again without retraining
-    assert main(["demo", "--config", str(cfg), "--out", str(out), "--episodes", "8",
-                 "--eval-episodes", "4", "--no-progress"]) == 0  # fmt: skip
+    before = _files(out)
+    assert main(argv) == 0
+    again = json.loads((out / "demo_summary.json").read_text())
+    assert again["trained"] is False and again["episodes"] == 8
+    assert again["coverage_pct"] == summary["coverage_pct"]
+    assert _files(out) == before
+    # more episodes extend the off-policy run
+    assert main([*argv[:-1], "12"]) == 0
+    more = json.loads((out / "demo_summary.json").read_text())
+    assert more["trained"] is True and more["episodes"] == 12
+
+
+TINY_PPO_DEMO = {
+    **TINY_PPO,
+    "train": {"torch_threads": 1, "eval_every": 16, "eval_episodes": 2, "checkpoint_every": 16},
+    "eval": {"episodes": 4, "seed": 1},
+}
+
+
+def test_demo_on_policy_trains_evaluates_draws_and_reruns(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg = tmp_path / "ppo.yaml"
+    cfg.write_text(yaml.safe_dump(TINY_PPO_DEMO))
+    out = tmp_path / "demo"
+    argv = ["demo", "--config", str(cfg), "--out", str(out), "--no-progress"]
+    assert main(argv) == 0
+    for name in (*PICTURES, "demo_summary.json", "best.pt", "summary.json"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "demo_summary.json").read_text())
+    assert (summary["learner"], summary["on_policy"], summary["trained"]) == ("mappo", True, True)
+    assert set(summary["coverage_pct"]) == {
+        "learned (MAPPO)", "learned (MAPPO, sampled)", "random", "greedy"
+    }  # fmt: skip
+    assert (summary["eval_episodes"], summary["eval_seed"]) == (4, 1)
+    run = json.loads((out / "summary.json").read_text())
+    assert run["updates"] == 10  # 640 env steps / (8 envs x 8 steps): the whole schedule
+    assert summary["episodes"] == run["episodes"] == len(read_csv(out / "episodes.csv"))
+    assert summary["train_cpu_s"] == pytest.approx(run["train_cpu_seconds"])
+    for c in summary["coverage_pct"].values():
+        assert 0.0 < c["mean"] <= 100.0
+    # the learned row is best.pt's greedy evaluation on the eval stream
+    policy, env = load_policy(out / "best.pt")
+    rep = evaluate_policy(policy, env, 4, seed=1)
+    assert (
+        summary["coverage_pct"]["learned (MAPPO)"]["mean"] == rep["summary"]["coverage_pct"]["mean"]
+    )
+    assert "mappo trained" in capsys.readouterr().out
+
+    # a finished run (its schedule done) is evaluated again, not retrained
+    before = _files(out)
+    assert main(argv) == 0
+    again = json.loads((out / "demo_summary.json").read_text())
+    assert again["trained"] is False
+    assert again["coverage_pct"] == summary["coverage_pct"]
+    assert (again["episodes"], again["train_wall_s"]) == (run["episodes"], run["wall_s"])
+    assert _files(out) == before
+    assert "already trained (evaluated again)" in capsys.readouterr().out
+    # asking for more than its fixed schedule is a usage error, not a silent retrain
+    assert _call([*argv, "--episodes", "1000"]) == 2
+    assert "cannot extend it" in capsys.readouterr().err
+    # another config in the same folder is refused
+    assert _call([*argv, "--set", "algo.lr=0.01"]) == 1
+    assert "algo.lr" in capsys.readouterr().err
+    assert _files(out) == before
+
+
+def test_demo_on_policy_budget_and_interrupted_runs(tmp_path: Path) -> None:
+    cfg = tmp_path / "ppo.yaml"
+    cfg.write_text(yaml.safe_dump(TINY_PPO_DEMO))
+    # a spent CPU budget ends the run after one rollout; the re-run only evaluates it
+    out = tmp_path / "budget"
+    argv = ["demo", "--config", str(cfg), "--out", str(out), "--no-progress",
+            "--set", "train.max_cpu_minutes=0.000001"]  # fmt: skip
+    assert main(argv) == 0
+    run = json.loads((out / "summary.json").read_text())
+    assert run["stopped_early"] and run["updates"] == 1
+    before = _files(out)
+    assert main(argv) == 0
+    assert json.loads((out / "demo_summary.json").read_text())["trained"] is False
+    assert _files(out) == before
+    # an interrupted run (last.pt mid-schedule) is trained to its end
+    out = tmp_path / "interrupted"
+    config = load_experiment_config(cfg)
+    on_policy.train(config, out, progress=False, final_eval=False, stop_after_updates=4)
+    assert on_policy.checkpoint_progress(read_checkpoint(out / "last.pt"))[1] is False
+    assert main(["demo", "--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    summary = json.loads((out / "demo_summary.json").read_text())
+    assert summary["trained"] is True
+    assert json.loads((out / "summary.json").read_text())["updates"] == 10
+    done, finished = on_policy.checkpoint_progress(read_checkpoint(out / "last.pt"))
+    assert finished and done == summary["episodes"]
