@@ -115,7 +115,8 @@ def _call(argv: list[str]) -> int:
 
 
 def _files(out: Path) -> dict[str, bytes]:
-    return {n: (out / n).read_bytes() for n in ("last.pt", "best.pt", "episodes.csv")}
+    names = ("last.pt", "best.pt", "episodes.csv", "updates.csv")
+    return {n: (out / n).read_bytes() for n in names if (out / n).exists()}
 
 
 def test_demo_off_policy_trains_evaluates_and_draws(
@@ -192,7 +193,10 @@ def test_demo_on_policy_trains_evaluates_draws_and_reruns(
     again = json.loads((out / "demo_summary.json").read_text())
     assert again["trained"] is False
     assert again["coverage_pct"] == summary["coverage_pct"]
-    assert (again["episodes"], again["train_wall_s"]) == (run["episodes"], run["wall_s"])
+    # the training time is the run's as last.pt recorded it (the summary's is a moment later)
+    state = read_checkpoint(out / "last.pt")["trainer"]
+    assert (again["episodes"], again["train_wall_s"]) == (run["episodes"], state["wall_s"])
+    assert again["train_wall_s"] == pytest.approx(run["wall_s"], abs=1.0)
     assert _files(out) == before
     assert "already trained (evaluated again)" in capsys.readouterr().out
     # asking for more than its fixed schedule is a usage error, not a silent retrain
@@ -214,6 +218,9 @@ def test_demo_on_policy_budget_and_interrupted_runs(tmp_path: Path) -> None:
     assert main(argv) == 0
     run = json.loads((out / "summary.json").read_text())
     assert run["stopped_early"] and run["updates"] == 1
+    # no progress check ran yet (eval_every 16 episodes, 8 per rollout): last.pt is evaluated
+    summary = json.loads((out / "demo_summary.json").read_text())
+    assert not (out / "best.pt").exists() and summary["checkpoint"] == "last.pt"
     before = _files(out)
     assert main(argv) == 0
     assert json.loads((out / "demo_summary.json").read_text())["trained"] is False

@@ -281,3 +281,28 @@ def test_sweep_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert result["episodes"] == 2
     assert "| tiny_pil | 1 |" in capsys.readouterr().out
     assert main(["sweep", "--configs", cfg, "--seeds", "x", "--out", str(out)]) == 2
+
+
+TINY_MAPPO = """
+env: {height: 5, width: 5, n_static_obstacles: 2, n_agents: 2, max_steps: 12,
+      n_dynamic_obstacles: 0, observation: pil, window: 3}
+algo: {name: mappo, num_envs: 8, rollout_length: 8, total_env_steps: 192, minibatches: 2,
+       hidden: 16, critic_hidden: 16}
+train: {torch_threads: 1, eval_every: 8, eval_episodes: 2}
+eval: {episodes: 2}
+"""
+
+
+def test_sweep_trains_an_on_policy_config(tmp_path: Path) -> None:
+    """The learner picks the loop, as in `covermarl train` (configs/default.yaml is MAPPO)."""
+    pytest.importorskip("torch").set_num_threads(1)
+    cfg = tmp_path / "tiny_mappo.yaml"
+    cfg.write_text(TINY_MAPPO)
+    out = tmp_path / "sweep"
+    res = run_sweep([str(cfg)], [0], out, workers=1, progress=False)
+    assert res.ok and res.count("done") == 1
+    result = res.record("tiny_mappo", 0)["result"]
+    run = json.loads((out / "tiny_mappo" / "seed_0" / "summary.json").read_text())
+    assert (run["algo"], run["updates"]) == ("mappo", 3)
+    assert result["episodes"] == run["episodes"] > 0
+    assert result["summary"]["coverage_pct"]["n"] == 2
