@@ -1,10 +1,11 @@
 # The README's main job (`covermarl demo`, `covermarl train --config configs/default.yaml`):
 # MAPPO on the paper's 10x10 setting with the 9x9 window (the env and algo sections of
 # configs/paper/mappo_etr_10x10_w9.yaml: 3 agents, 15 static + 2 dynamic obstacles, 90-step
-# episodes, ETR observations, the step-cost reward term), trained for 2 minutes of process CPU time (about 2 minutes of
-# wall time on an idle 2-core CPU; the lr and entropy schedules follow that budget, and
-# `max_minutes` caps the wait on a busy machine), then evaluated on the paper configs' 100
-# held-out maps of eval seed 1. The MADDPG demo it replaced: configs/tiny_maddpg.yaml.
+# episodes, ETR observations, the step-cost reward term), trained for 2 minutes of the
+# process's CPU time (one torch thread: about 2 wall minutes where it has a core to itself;
+# the lr and entropy schedules follow that budget, `max_minutes` caps the wait on a busy
+# machine), then evaluated on the paper configs' 100 held-out maps of eval seed 1.
+# The MADDPG demo it replaced: configs/tiny_maddpg.yaml.
 env:
   height: 10
   width: 10
