@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from pathlib import Path
 
 from covermarl.checks import output_dir, positive_int
-from covermarl.config_io import ConfigError
+from covermarl.config_io import ConfigError, configs_dir
+from covermarl.paper.summaries import SummaryError
 from covermarl.paper.table1 import QUICK_EVAL_EPISODES, SETTINGS, ReproduceError, reproduce_table1
 from covermarl.runs.sweep import ENGINES, SweepError
 
@@ -43,6 +45,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--settings", nargs="+", default=None, choices=SETTINGS, help="only these columns"
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    parser.add_argument(
+        "--results",
+        default=None,
+        metavar="DIR",
+        help="folder of committed run summaries for the MAPPO / IPPO / peer rows (default: "
+        "the repository's results/ when it exists)",
+    )
+    parser.add_argument("--no-results", action="store_true", help="no rows from run summaries")
+    parser.add_argument(
+        "--from-summaries",
+        action="store_true",
+        help="train and evaluate nothing: rebuild table1.md from the summaries of --results "
+        "alone (Table 1 configs and planners from its table1/ folder)",
+    )
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -65,14 +81,40 @@ def command_line(args: argparse.Namespace) -> str:
         parts += ["--settings", *args.settings]
     if args.quick:
         parts.append("--quick")
+    if args.results:
+        parts += ["--results", args.results]
+    if args.no_results:
+        parts.append("--no-results")
+    if args.from_summaries:
+        parts.append("--from-summaries")
     for item in args.overrides:
         parts += ["--set", item]
     return " ".join(shlex.quote(p) for p in parts)
 
 
+def default_results_dir() -> str | None:
+    """The repository's `results/` folder (beside `configs/`), if it exists."""
+    path = configs_dir().parent / "results"
+    return str(path) if path.is_dir() else None
+
+
 def run(args: argparse.Namespace) -> int:
     """`covermarl reproduce table1`; prints the table. 1 if a trial failed, 2 on bad input."""
     output_dir(args.out, "--out")
+    if args.no_results and (args.results or args.from_summaries):
+        print(
+            "covermarl reproduce: error: --no-results excludes --results and --from-summaries",
+            file=sys.stderr,
+        )
+        return 2
+    results = None if args.no_results else args.results or default_results_dir()
+    if args.from_summaries and (results is None or not Path(results).is_dir()):
+        print(
+            f"covermarl reproduce: error: --from-summaries needs a results folder, "
+            f"{results or 'none'} is not one",
+            file=sys.stderr,
+        )
+        return 2
     quick = bool(args.quick)
     eval_episodes = args.eval_episodes or (QUICK_EVAL_EPISODES if quick else 50)
     try:
@@ -91,8 +133,10 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             command=command_line(args),
             settings=args.settings,
+            results_dir=results,
+            from_summaries=bool(args.from_summaries),
         )
-    except (ReproduceError, SweepError, ConfigError) as err:
+    except (ReproduceError, SweepError, ConfigError, SummaryError) as err:
         print(f"covermarl reproduce: error: {err}", file=sys.stderr)
         return 2
     print(result.path.read_text(), end="")

@@ -21,6 +21,15 @@ Pipeline (everything resumable through the sweep's `result.json` files):
    collisions; pictures: coverage-vs-step curves per setting and visitation heatmaps of the
    learned policies (paper Figures 4a and 5a), under `<out>/figures/`.
 
+4. Run summaries: every finished trial's summary goes to `<out>/summaries/table1/` (schemas
+   of `covermarl.paper.summaries`; commit them under `results/table1/`). With `results_dir`,
+   the MAPPO / IPPO and peer rows come from the committed summaries of its `ppo/` and
+   `peers/` (never trained here), by the rule of `covermarl.paper.summaries`; with
+   `from_summaries`, nothing is trained or evaluated and every row comes from `results_dir`
+   (the table rebuilt from summaries alone).
+
+Rendering (tables, figures): `covermarl.paper.tables`.
+
 `--quick` is a smoke budget (1 seed, a few episodes, tiny evaluation, small batches) applied
 as `key=value` overrides on the same configs, so the whole pipeline runs in minutes on 2
 cores; its numbers mean nothing.
@@ -29,8 +38,6 @@ cores; its numbers mean nothing.
 from __future__ import annotations
 
 import functools
-import json
-import math
 import platform
 import time
 from collections.abc import Mapping, Sequence
@@ -38,44 +45,60 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from covermarl.config_io import ConfigError, configs_dir, load_yaml, to_dict
+from covermarl.config_io import ConfigError, configs_dir, flatten, load_yaml, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.errors import CovermarlError
 from covermarl.evaluation.metrics import lower_bound_steps
 from covermarl.io import write_json_atomic, write_text_atomic
+from covermarl.paper.cells import SETTINGS, map_fields, setting_of
+from covermarl.paper.summaries import (
+    display_path,
+    load_results,
+    planner_summary,
+    trial_summary,
+)
+from covermarl.paper.summary_rows import (
+    Reference,
+    RunSummary,
+    SummaryTables,
+    build_rows,
+    shipped_reference,
+)
+from covermarl.paper.tables import (
+    METHOD_LABELS,
+    PAPER,
+    VARIANTS,
+    MethodResult,
+    Row,
+    empty_result,
+    method_result,
+    render_table1,
+    write_figures,
+)
 from covermarl.planners import PLANNERS
-from covermarl.runs.aggregate import Stat, format_stat, stat_of
 from covermarl.runs.sweep import (
     SweepResult,
     run_sweep,
     train_trial,
 )
 
-SETTINGS: tuple[str, ...] = ("10x10_w3", "10x10_w9", "20x20_w5", "20x20_w17")
-"""Table 1's columns: grid and observation window."""
-
-PAPER: dict[str, dict[str, float]] = {
-    "maddpg_pil": {"10x10_w3": 56.47, "10x10_w9": 65.88, "20x20_w5": 50.88, "20x20_w17": 35.67},
-    "ours_etr": {"10x10_w3": 72.94, "10x10_w9": 86.24, "20x20_w5": 85.94, "20x20_w17": 90.66},
-}
-"""Coverage % of the paper's Table 1 per method family and setting."""
-
-METHOD_LABELS = {"maddpg_pil": "MADDPG (PIL)", "ours_etr": "Our approach (ETR)"}
-"""Row names of the two Table 1 families."""
+__all__ = [
+    "PAPER",
+    "PLANNERS",
+    "SETTINGS",
+    "ConfigEntry",
+    "ReproduceError",
+    "Table1Result",
+    "reproduce_table1",
+    "setting_of",
+    "table1_configs",
+]
 
 HELDOUT_FILE = "heldout.json"
 """The held-out evaluation report each reproduce trial writes into its run folder."""
 
 HELDOUT_SAMPLED_FILE = "heldout_sampled.json"
 """The same held-out evaluation of the stochastic (sampled masked softmax) policy."""
-
-VARIANTS: dict[str, tuple[str, str]] = {
-    "greedy": ("summary", "heldout"),
-    "sampled": ("summary_sampled", "heldout_sampled"),
-}
-"""Policy variant -> (summary key, report-path key) in a reproduce trial's result."""
 
 QUICK_OVERRIDES: tuple[str, ...] = (
     "train.episodes=4",
@@ -130,11 +153,6 @@ class ConfigEntry:
 # --------------------------------------------------------------------------- configs
 
 
-def setting_of(env: EnvConfig) -> str:
-    """`<H>x<W>_w<window>`, the setting key of an environment."""
-    return f"{env.height}x{env.width}_w{env.window}"
-
-
 def table1_configs(
     paper_dir: str | Path | None = None,
     overrides: Sequence[str] = (),
@@ -176,14 +194,6 @@ def table1_configs(
     return entries
 
 
-def _map_fields(env: EnvConfig) -> dict[str, Any]:
-    """The env fields that decide the maps and the episode (not what agents observe)."""
-    d = to_dict(env)
-    for key in ("observation", "window"):
-        d.pop(key)
-    return d
-
-
 def setting_envs(entries: Sequence[ConfigEntry]) -> dict[str, EnvConfig]:
     """Per setting, the env the planners play (the `ours_etr` one, else the first config's).
 
@@ -195,8 +205,8 @@ def setting_envs(entries: Sequence[ConfigEntry]) -> dict[str, EnvConfig]:
         ref = envs.get(entry.setting)
         if ref is None or entry.family == "ours_etr":
             envs[entry.setting] = entry.env
-        if ref is not None and _map_fields(ref) != _map_fields(entry.env):
-            diff = sorted(k for k, v in _map_fields(ref).items() if _map_fields(entry.env)[k] != v)
+        if ref is not None and map_fields(ref) != map_fields(entry.env):
+            diff = sorted(k for k, v in map_fields(ref).items() if map_fields(entry.env)[k] != v)
             raise ReproduceError(
                 f"{entry.path}: env differs from the other {entry.setting} configs in {diff}; "
                 "the methods of a setting must play the same maps"
@@ -321,245 +331,6 @@ def _scalar_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in summary.items() if k != "coverage_curve"}
 
 
-# --------------------------------------------------------------------------- tables
-
-
-@dataclass
-class MethodResult:
-    """One method on one setting: its held-out episodes pooled over its trials."""
-
-    label: str
-    """Row name."""
-    coverage: Stat
-    """Coverage %: across training seeds (learned) or across episodes (planners)."""
-    episodes: list[dict[str, Any]]
-    """Every held-out episode object of every finished trial (pooled)."""
-    visits: np.ndarray | None
-    """(H,W) mean final visits over trials, or None."""
-    static: np.ndarray | None
-    """(H,W) fraction of episodes where the cell was an obstacle, or None."""
-    n_trials: int
-    """Finished trials (seeds) behind the row."""
-    n_failed: int
-    """Failed trials of the row."""
-
-
-def _load_reports(
-    records: Sequence[Mapping[str, Any]], variant: str = "greedy"
-) -> list[dict[str, Any]]:
-    """The held-out reports of `variant` of the finished records that have one."""
-    summary_key, report_key = VARIANTS[variant]
-    reports = []
-    for rec in records:
-        res = rec.get("result")
-        # a trial cached from before the sampled evaluation existed has no sampled keys
-        if rec["status"] == "failed" or not res or summary_key not in res or report_key not in res:
-            continue
-        path = Path(res[report_key])
-        if not path.is_file():  # run folder on another machine (Ray cluster without NFS)
-            continue
-        reports.append(json.loads(path.read_text()))
-    return reports
-
-
-def method_result(
-    label: str, records: Sequence[Mapping[str, Any]], across: str, variant: str = "greedy"
-) -> MethodResult:
-    """Pool the held-out reports of `records`; `across` = "seeds" or "episodes" for the CI.
-
-    variant: which policy's reports (a key of VARIANTS): "greedy" (`summary`, heldout.json)
-    or "sampled" (`summary_sampled`, heldout_sampled.json); records without it are skipped,
-    so a row whose trials all lack it has `n_trials == 0` (rendered "–").
-    """
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown policy variant {variant!r}; variants: {list(VARIANTS)}")
-    reports = _load_reports(records, variant)
-    episodes = [ep for rep in reports for ep in rep["episodes"]]
-    if across == "seeds":
-        coverage = stat_of([float(rep["summary"]["coverage_pct"]["mean"]) for rep in reports])
-    else:
-        coverage = stat_of([float(ep["coverage_pct"]) for ep in episodes])
-    with_visits = [rep for rep in reports if "visits" in rep]
-    visits = static = None
-    if with_visits:
-        visits = np.mean([np.asarray(r["visits"]["mean"]) for r in with_visits], axis=0)
-        static = np.mean([np.asarray(r["visits"]["static_fraction"]) for r in with_visits], 0)
-    n_failed = sum(1 for r in records if r["status"] == "failed")
-    return MethodResult(label, coverage, episodes, visits, static, len(reports), n_failed)
-
-
-def makespan_cell(episodes: Sequence[Mapping[str, Any]], level: int) -> str:
-    """`mean ± half (c/N censored)` of steps to `level`% over the episodes that reached it."""
-    if not episodes:
-        return "–"
-    reached = [float(ep[f"steps_to_{level}"]) for ep in episodes if ep[f"reached_{level}"]]
-    censored = len(episodes) - len(reached)
-    value = format_stat(stat_of(reached), digits=1) if reached else "never"
-    return f"{value} ({censored}/{len(episodes)} censored)"
-
-
-def _mean_cell(episodes: Sequence[Mapping[str, Any]], key: str, digits: int = 2) -> str:
-    if not episodes:
-        return "–"
-    return format_stat(stat_of([float(ep[key]) for ep in episodes]), digits)
-
-
-def coverage_curve(
-    episodes: Sequence[Mapping[str, Any]],
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(mean, low, high) coverage % per step over pooled episodes, each (T+1,)."""
-    from covermarl.evaluation.stats import mean_ci_columns
-
-    curves = np.asarray([ep["coverage_curve"] for ep in episodes], dtype=np.float64)
-    return mean_ci_columns(curves)
-
-
-def _cov_cell(res: MethodResult | None) -> str:
-    if res is None or res.n_trials == 0:
-        return "–"
-    cell = format_stat(res.coverage)
-    return cell + (f" ({res.n_failed} failed)" if res.n_failed else "")
-
-
-def _diff_cell(res: MethodResult | None, paper: float | None) -> str:
-    """Our mean minus the paper's figure, in percentage points."""
-    if res is None or paper is None or res.n_trials == 0 or math.isnan(res.coverage.mean):
-        return "–"
-    return f"{res.coverage.mean - paper:+.2f}"
-
-
-def render_table1(
-    learned: Mapping[str, Mapping[str, MethodResult]],
-    planners: Mapping[str, Mapping[str, MethodResult]],
-    lower_bounds: Mapping[str, int],
-    header: str,
-    figures: Mapping[str, list[str]],
-    sampled: Mapping[str, Mapping[str, MethodResult]] | None = None,
-) -> str:
-    """The Markdown of table1.md.
-
-    learned: setting -> config name -> result (greedy policy; family order as given);
-    planners: setting -> planner -> result; lower_bounds: setting -> ceil((free - k) / k);
-    figures: setting -> relative picture paths; sampled: setting -> Table 1 config name ->
-    result of the sampled policy (rows "<family>, sampled, this code"; missing: "–").
-    """
-    settings = list(learned)
-    sampled = sampled if sampled is not None else {}
-    # (row-name infix, results) of the learned policy variants, greedy first
-    variants = [("", learned), (", sampled", sampled)]
-    cols = " | ".join(s.replace("_", " ") for s in settings)
-    lines = [header, "", "## Coverage % on held-out maps (Table 1)", ""]
-    lines += [f"| method | {cols} |", "|---|" + "---:|" * len(settings)]
-    for family in ("maddpg_pil", "ours_etr"):
-        paper = [f"{PAPER[family][s]:.2f}" if s in PAPER[family] else "–" for s in settings]
-        lines.append(f"| {METHOD_LABELS[family]}, paper | " + " | ".join(paper) + " |")
-        for infix, results in variants:
-            mine = [results.get(s, {}).get(f"{family}_{s}") for s in settings]
-            ours = [_cov_cell(res) for res in mine]
-            pairs = zip(mine, settings, strict=True)
-            diff = [_diff_cell(res, PAPER[family].get(s)) for res, s in pairs]
-            name = f"| {METHOD_LABELS[family]}{infix}, this code"
-            lines.append(f"{name} | " + " | ".join(ours) + " |")
-            lines.append(f"{name} − paper | " + " | ".join(diff) + " |")
-    for name in PLANNERS:
-        row = [_cov_cell(planners.get(s, {}).get(name)) for s in settings]
-        lines.append(f"| planner: {name} | " + " | ".join(row) + " |")
-    lines += [
-        "",
-        "Learned rows: mean ± 95% CI (Student-t) across training seeds of each seed's held-out "
-        "mean coverage; planner rows: mean ± 95% CI across the same held-out episodes. The "
-        "paper reports single numbers (no seeds, no intervals).",
-        "",
-        '"this code" rows run the trained actors greedily (masked argmax); "sampled" rows '
-        "run the same checkpoints on the same maps sampling their masked softmax (the "
-        "stochastic policy of training, which the paper's coverage \"recorded over 5000 "
-        'episodes" measures); "–": no trial with that evaluation (e.g. cached from an older '
-        "run).",
-    ]
-    for s in settings:
-        lines += [
-            "",
-            f"## Setting {s.replace('_', ' ')}",
-            "",
-            f"Makespan lower bound ceil((free - k) / k) = {lower_bounds[s]} steps.",
-            "",
-            "| method | n | coverage % | coverage % at T/2 | steps to 95% | steps to 100% "
-            "| lower bound | overlap ratio | collisions |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
-        ]
-        rows: list[tuple[str, MethodResult, bool]] = [
-            *((name, res, True) for name, res in learned[s].items()),
-            *((name, res, True) for name, res in sampled.get(s, {}).items()),
-            *((name, res, False) for name, res in planners.get(s, {}).items()),
-        ]
-        for _, res, is_learned in rows:
-            n = f"{res.n_trials} seeds" if is_learned else f"{len(res.episodes)} ep"
-            lines.append(
-                "| "
-                + " | ".join(
-                    [
-                        res.label,
-                        n,
-                        _cov_cell(res),
-                        _mean_cell(res.episodes, "coverage_pct_half"),
-                        makespan_cell(res.episodes, 95),
-                        makespan_cell(res.episodes, 100),
-                        str(lower_bounds[s]),
-                        _mean_cell(res.episodes, "overlap_ratio", 3),
-                        _mean_cell(res.episodes, "collisions", 2),
-                    ]
-                )
-                + " |"
-            )
-        if figures.get(s):
-            lines += ["", " ".join(f"![{Path(f).stem}]({f})" for f in figures[s])]
-    return "\n".join(lines) + "\n"
-
-
-def write_figures(
-    setting: str,
-    methods: Mapping[str, MethodResult],
-    heatmap_for: Sequence[str],
-    fig_dir: Path,
-    ablations: Sequence[str] = (),
-) -> list[Path]:
-    """Coverage curves of `setting` (Table 1 methods and planners; the ablations next to
-    the paper's framework in a second plot) and heatmaps of the `heatmap_for` methods."""
-    from covermarl.viz import plots
-
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    nice = setting.replace("_", " ")
-    groups = {
-        f"coverage_{setting}.png": [m for m in methods if m not in ablations],
-        f"coverage_{setting}_ablations.png": (
-            [f"ours_etr_{setting}", *ablations] if ablations else []
-        ),
-    }
-    for fname, names in groups.items():
-        curves = {
-            methods[m].label: coverage_curve(methods[m].episodes)
-            for m in names
-            if m in methods and methods[m].episodes
-        }
-        if curves:
-            title = f"{nice}: coverage vs step (held-out, 95% CI)"
-            written.append(plots.coverage_curves(curves, fig_dir / fname, title=title))
-    for name in heatmap_for:
-        res = methods.get(name)
-        if res is None or res.visits is None or res.static is None:
-            continue
-        written.append(
-            plots.visitation_heatmap(
-                res.visits,
-                res.static,
-                fig_dir / f"heatmap_{setting}_{name}.png",
-                title=f"{res.label} {setting.replace('_', ' ')}: mean visits",
-            )
-        )
-    return written
-
-
 # --------------------------------------------------------------------------- the pipeline
 
 
@@ -578,6 +349,8 @@ def reproduce_table1(
     progress: bool = True,
     command: str | None = None,
     settings: Sequence[str] | None = None,
+    results_dir: str | Path | None = None,
+    from_summaries: bool = False,
 ) -> Table1Result:
     """Run the whole Table 1 reproduction into `out_dir`; returns table1.md's path and the
     number of failed trials (from the sweep results).
@@ -588,6 +361,13 @@ def reproduce_table1(
     smoke budget (1 seed, QUICK_OVERRIDES, QUICK_EVAL_EPISODES) unless set explicitly.
     overrides: further `key=value` for every trained config (after the quick ones).
     settings: run only these of SETTINGS (default all; the table then has only their columns).
+    results_dir: a folder of committed run summaries (`covermarl.paper.summaries`): its
+    `ppo/` and `peers/` give the MAPPO / IPPO and peer rows (compared with the configs of
+    `paper_dir` and of its sibling `peers/`); None: no such rows.
+    from_summaries: train and evaluate nothing; every row comes from `results_dir` (the
+    Table 1 configs and planners from its `table1/`, as this function exports them to
+    `<out>/summaries/table1/`), so table1.md is rebuilt from summaries alone (no figures:
+    summaries keep no episodes).
     """
     if seeds is None:
         seeds = 1 if quick else 3
@@ -595,6 +375,8 @@ def reproduce_table1(
         raise ReproduceError(f"seeds must be >= 1, got {seeds}")
     if eval_episodes < 1:
         raise ReproduceError(f"eval_episodes must be >= 1, got {eval_episodes}")
+    if from_summaries and results_dir is None:
+        raise ReproduceError("from_summaries needs a results folder")
     out = Path(out_dir)
     t0 = time.perf_counter()
     commit = _git_commit()  # before the long part: the code this run started with
@@ -604,6 +386,108 @@ def reproduce_table1(
     entries = table1_configs(paper_dir, all_overrides, settings)
     envs = setting_envs(entries)
     check_selection_maps(entries, eval_seed)
+    settings = [s for s in SETTINGS if s in envs] + sorted(s for s in envs if s not in SETTINGS)
+    envs = {s: envs[s] for s in settings}
+    paper = Path(paper_dir) if paper_dir is not None else configs_dir() / "paper"
+    extra: SummaryTables | None = None
+    sources: list[tuple[str, SummaryTables]] = []
+    shown = display_path(results_dir) if results_dir is not None else "none"
+    if results_dir is not None:
+        runs = load_results(results_dir, table1=from_summaries)
+        ref = shipped_reference(paper, paper.parent / "peers")
+        extra = build_rows(
+            [r for r in runs if r.source in ("on_policy", "peer")], envs, eval_seed, ref
+        )
+        sources.append((shown, extra))
+    if from_summaries:
+        assert results_dir is not None
+        learned, sampled, planners, tables = _rows_from_summaries(
+            runs, entries, envs, eval_seed, all_overrides
+        )
+        sources += [(shown, t) for t in tables]
+        figures: dict[str, list[str]] = {}
+        n_failed, n_trials, train_eps, trial_s = 0, 0, [], 0.0
+        for t in tables:
+            n_trials += sum(
+                len(r.runs)
+                for rows in t.shipped.values()
+                for r in rows.values()
+                if r.policy == "greedy"
+            )
+    else:
+        sweep, planner_sweep, learned, sampled, planners, figures = _run_trials(
+            out, entries, envs, seeds, eval_episodes, eval_seed, engine, workers, address,
+            all_overrides, progress,
+        )  # fmt: skip
+        n_failed = sweep.count("failed") + planner_sweep.count("failed")
+        n_trials = len(sweep.records) + len(planner_sweep.records)
+        train_eps = sorted({n for n in map(_episodes_of, sweep.records) if n is not None})
+        trial_s = _trial_seconds(sweep, planner_sweep)
+        export_summaries(out / "summaries", entries, sweep, planner_sweep, all_overrides,
+                         eval_seed, eval_episodes)  # fmt: skip
+    lower_bounds = {
+        s: lower_bound_steps(envs[s].free_cell_count(), envs[s].n_agents) for s in settings
+    }
+    title = "# Table 1 reproduction" + (" (--quick smoke budget: numbers mean nothing)" * quick)
+    if from_summaries:
+        lines = [
+            f"# Table 1 rebuilt from run summaries (`{shown}`; nothing trained or evaluated)",
+            "",
+            f"- command: `{command or 'reproduce_table1(..., from_summaries=True)'}`",
+            f"- held-out maps: eval seed {eval_seed} (env seeds `eval_seeds({eval_seed}, n)`); "
+            "each row's episodes and seeds are its summaries' (detail tables, n)",
+            f"- Table 1 config rows: the summaries in `table1/` of the configs with overrides "
+            f"`{' '.join(all_overrides) or 'none'}`; {n_trials} summaries in shipped rows; no "
+            "figures (summaries keep no episodes)",
+            f"- code: git {commit}",
+        ]
+    else:
+        lines = [
+            title,
+            "",
+            f"- command: `{command or 'reproduce_table1(...)'}`",
+            f"- budget: {seeds} training seed(s) per config; training episodes per run: "
+            f"{', '.join(map(str, train_eps)) or 'n/a'}; overrides: "
+            f"`{' '.join(all_overrides) or 'none'}`",
+            f"- held-out evaluation: {eval_episodes} episodes per method and setting, eval seed "
+            f"{eval_seed} (env seeds `eval_seeds({eval_seed}, {eval_episodes})`, the same maps "
+            "for every method of a setting)",
+            f"- machine: {platform.machine()}, {_cpu_count()} CPU cores, {platform.system()}, "
+            f"Python {platform.python_version()}, torch {_torch_version()}; engine {engine}",
+            f"- code: git {commit}",
+            f"- wall clock of this invocation: {time.perf_counter() - t0:.0f} s; trial time "
+            f"summed over all {n_trials} trials (cached ones included, as first run): "
+            f"{trial_s:.0f} s"
+            + (f"; {n_failed} trial(s) failed (see sweep/trials.json)" if n_failed else ""),
+            f"- trial summaries (to commit under `results/table1/`): `{out / 'summaries'}`",
+        ]
+    if results_dir is not None and not from_summaries:
+        lines.append(f"- MAPPO / IPPO / peer rows: run summaries of `{shown}` (not trained here)")
+    text = render_table1(
+        learned, planners, lower_bounds, "\n".join(lines), figures, sampled, extra, sources
+    )
+    path = out / "table1.md"
+    write_text_atomic(path, text)
+    return Table1Result(path, n_failed)
+
+
+RowMaps = dict[str, dict[str, Row]]
+
+
+def _run_trials(
+    out: Path,
+    entries: Sequence[ConfigEntry],
+    envs: Mapping[str, EnvConfig],
+    seeds: int,
+    eval_episodes: int,
+    eval_seed: int,
+    engine: str,
+    workers: int | None,
+    address: str | None,
+    overrides: Sequence[str],
+    progress: bool,
+) -> tuple[SweepResult, SweepResult, RowMaps, RowMaps, RowMaps, dict[str, list[str]]]:
+    """The training sweep and the planner sweep, their rows and their figures."""
     sweep = run_sweep(
         [str(e.path) for e in entries],
         list(range(seeds)),
@@ -614,7 +498,7 @@ def reproduce_table1(
         ),
         workers=workers,
         address=address,
-        overrides=all_overrides,
+        overrides=overrides,
         progress=progress,
     )
     # planners: one trial per (planner, setting), all in one pool
@@ -629,10 +513,8 @@ def reproduce_table1(
         address=address,
         progress=progress,
     )
-
-    settings = [s for s in SETTINGS if s in envs] + sorted(s for s in envs if s not in SETTINGS)
-    learned: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
-    sampled: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
+    learned: RowMaps = {s: {} for s in envs}
+    sampled: RowMaps = {s: {} for s in envs}
     for e in entries:
         recs = [r for r in sweep.records if r["config"] == e.name]
         label = METHOD_LABELS.get(e.family, f"ablation: {e.name}")
@@ -641,46 +523,103 @@ def reproduce_table1(
             sampled[e.setting][e.name] = method_result(
                 f"{label}, sampled, this code", recs, across="seeds", variant="sampled"
             )
-    planners: dict[str, dict[str, MethodResult]] = {s: {} for s in settings}
+    planners: RowMaps = {s: {} for s in envs}
     for (name, s), p in planner_files.items():
         recs = [r for r in planner_sweep.records if r["config"] == p.stem]
         planners[s][name] = method_result(f"planner: {name}", recs, across="episodes")
-    lower_bounds = {
-        s: lower_bound_steps(envs[s].free_cell_count(), envs[s].n_agents) for s in settings
-    }
     figures: dict[str, list[str]] = {}
-    for s in settings:
-        methods = {**learned[s], **planners[s]}
+    for s in envs:
+        methods: dict[str, MethodResult] = {}
+        for group in (learned[s], planners[s]):
+            methods.update({k: v for k, v in group.items() if isinstance(v, MethodResult)})
         abl = [e.name for e in entries if e.setting == s and e.family == "ablation"]
         paths = write_figures(s, methods, list(learned[s]), out / "figures", ablations=abl)
         figures[s] = [str(p.relative_to(out)) for p in paths]
+    return sweep, planner_sweep, learned, sampled, planners, figures
 
-    n_failed = sweep.count("failed") + planner_sweep.count("failed")
-    train_eps = sorted({n for n in map(_episodes_of, sweep.records) if n is not None})
-    header = "\n".join(
-        [
-            "# Table 1 reproduction" + (" (--quick smoke budget: numbers mean nothing)" * quick),
-            "",
-            f"- command: `{command or 'reproduce_table1(...)'}`",
-            f"- budget: {seeds} training seed(s) per config; training episodes per run: "
-            f"{', '.join(map(str, train_eps)) or 'n/a'}; overrides: "
-            f"`{' '.join(all_overrides) or 'none'}`",
-            f"- held-out evaluation: {eval_episodes} episodes per method and setting, eval seed "
-            f"{eval_seed} (env seeds `eval_seeds({eval_seed}, {eval_episodes})`, the same maps "
-            "for every method of a setting)",
-            f"- machine: {platform.machine()}, {_cpu_count()} CPU cores, {platform.system()}, "
-            f"Python {platform.python_version()}, torch {_torch_version()}; engine {engine}",
-            f"- code: git {commit}",
-            f"- wall clock of this invocation: {time.perf_counter() - t0:.0f} s; trial time "
-            f"summed over all {len(sweep.records) + len(planner_sweep.records)} trials (cached "
-            f"ones included, as first run): {_trial_seconds(sweep, planner_sweep):.0f} s"
-            + (f"; {n_failed} trial(s) failed (see sweep/trials.json)" if n_failed else ""),
-        ]
-    )
-    text = render_table1(learned, planners, lower_bounds, header, figures, sampled)
-    path = out / "table1.md"
-    write_text_atomic(path, text)
-    return Table1Result(path, n_failed)
+
+def export_summaries(
+    folder: Path,
+    entries: Sequence[ConfigEntry],
+    sweep: SweepResult,
+    planner_sweep: SweepResult,
+    overrides: Sequence[str],
+    eval_seed: int,
+    eval_episodes: int,
+) -> list[Path]:
+    """Write every finished trial's summary (`covermarl.paper.summaries` schemas) under
+    `folder/table1/` (planners: `folder/table1/planners/`); returns the paths."""
+    from covermarl.training.config import load_experiment_config
+
+    by_name = {e.name: e for e in entries}
+    written = []
+    for rec in sweep.records:
+        res = rec.get("result")
+        e = by_name.get(rec["config"])
+        if rec["status"] == "failed" or not res or "summary" not in res or e is None:
+            continue
+        cfg = load_experiment_config(e.path, [*overrides, f"train.seed={rec['seed']}"])
+        obj = trial_summary(cfg, e.name, e.family, res, overrides, eval_seed, eval_episodes)
+        path = folder / "table1" / f"{e.name}_seed{rec['seed']}.json"
+        written.append(write_json_atomic(path, obj))
+    for rec in planner_sweep.records:
+        res = rec.get("result")
+        if rec["status"] == "failed" or not res or "summary" not in res:
+            continue
+        env = EnvConfig.from_dict(load_yaml(rec["config_path"])["env"])
+        obj = planner_summary(res["planner"], env, rec["seed"], res, eval_seed, eval_episodes)
+        path = folder / "table1" / "planners" / f"{rec['config']}.json"
+        written.append(write_json_atomic(path, obj))
+    return written
+
+
+def _rows_from_summaries(
+    runs: Sequence[RunSummary],
+    entries: Sequence[ConfigEntry],
+    envs: Mapping[str, EnvConfig],
+    eval_seed: int,
+    overrides: Sequence[str],
+) -> tuple[RowMaps, RowMaps, RowMaps, list[SummaryTables]]:
+    """Table 1 config and planner rows out of `table1/` summaries (`from_summaries`)."""
+    from covermarl.training.config import load_experiment_config
+
+    by_name = {e.name: e for e in entries}
+    shipped = {e.name: flatten(load_experiment_config(e.path, list(overrides)).to_dict())
+               for e in entries}  # fmt: skip
+    what = f"Table 1 config with overrides {' '.join(overrides) or '(none)'}"
+
+    def reference(run: RunSummary) -> Reference | None:
+        if run.method.startswith("planner:"):
+            name = run.method.split(":", 1)[1]
+            env_flat = flatten({"planner": name, "env": to_dict(envs[run.setting])})
+            return Reference("the table's env of this setting", env_flat)
+        return Reference(what, shipped[run.method]) if run.method in shipped else None
+
+    def label(method: str, policy: str) -> str:
+        if method.startswith("planner:"):
+            return f"planner: {method.split(':', 1)[1]}"
+        e = by_name.get(method)
+        base = METHOD_LABELS.get(e.family, f"ablation: {method}") if e else method
+        return base + (", sampled, this code" if policy == "sampled" else "")
+
+    trial_runs = [r for r in runs if r.source == "trial"]
+    planner_runs = [r for r in runs if r.source == "planner"]
+    trials = build_rows(trial_runs, envs, eval_seed, reference, label, single_seed_ci=False)
+    plans = build_rows(planner_runs, envs, eval_seed, reference, label)
+    learned: RowMaps = {s: {} for s in envs}
+    sampled: RowMaps = {s: {} for s in envs}
+    for e in entries:
+        lab = label(e.name, "greedy")
+        learned[e.setting][e.name] = trials.row(e.setting, e.name) or empty_result(lab)
+        if e.family in METHOD_LABELS:
+            row = trials.row(e.setting, e.name, "sampled")
+            sampled[e.setting][e.name] = row or empty_result(label(e.name, "sampled"))
+    planners: RowMaps = {s: {} for s in envs}
+    for s in envs:
+        for name in PLANNERS:
+            row = plans.row(s, f"planner:{name}")
+            planners[s][name] = row or empty_result(f"planner: {name}")
+    return learned, sampled, planners, [trials, plans]
 
 
 def _trial_seconds(*sweeps: SweepResult) -> float:

@@ -5,8 +5,8 @@ action mask; SB3's defaults everywhere else (no tuning: lr 3e-4, n_steps 2048, b
 10 epochs, gamma 0.99, GAE 0.95, clip 0.2), observations and rewards normalised by
 `VecNormalize`. Training stops at the first step past a wall-clock budget; the model is
 saved as `OUT/model.zip` (+ `OUT/model.vecnormalize.pkl`), then evaluated greedy and sampled
-on the held-out maps `covermarl evaluate --policy sb3:OUT/model.zip` uses (odd seed stream;
-training maps come from the even one). `OUT/summary.json`: config, seed, seconds,
+on the held-out maps of `ppo.eval_seed` (odd seed stream, default 1: Table 1's maps; training
+maps come from the even one). `OUT/summary.json`: config, seed, seconds,
 agent-steps and the held-out coverage (never the model).
 
     python benchmarks/sb3_maskable_ppo.py --config configs/peers/sb3_maskable_ppo_10x10.yaml \\
@@ -51,7 +51,11 @@ class MaskablePPOPeer:
     torch_threads: int = 1
     """torch threads (the env steps on one core; more threads only help large batches)."""
     eval_episodes: int = 50
-    """Held-out episodes for the summary (greedy and sampled), base seed 0 as `evaluate`."""
+    """Held-out episodes for the summary (greedy and sampled)."""
+    eval_seed: int = 1
+    """Base seed of the summary's held-out maps (odd stream): 1 = the maps of `covermarl
+    reproduce table1` and of the MAPPO configs' final evaluation, so the summary is a Table 1
+    peer row by itself. Summaries written before this field used 0."""
 
     def __post_init__(self) -> None:
         validate(self, "ppo")
@@ -59,6 +63,8 @@ class MaskablePPOPeer:
             raise ConfigError(f"ppo.net_arch must be positive layer sizes, got {self.net_arch}")
         if self.num_envs < 1 or self.torch_threads < 1 or self.eval_episodes < 1:
             raise ConfigError("ppo.num_envs, torch_threads and eval_episodes must be >= 1")
+        if self.eval_seed < 0:
+            raise ConfigError(f"ppo.eval_seed must be >= 0, got {self.eval_seed}")
         if self.budget_s <= 0:
             raise ConfigError(f"ppo.budget_s must be > 0, got {self.budget_s}")
 
@@ -161,13 +167,19 @@ def train_maskable_ppo(config: PeerConfig, out: str | Path, progress: bool = Fal
         "eval": {},
     }
     for sample in (False, True):
-        policy = SB3Policy(model_path, seed=0, sample=sample)
+        policy = SB3Policy(model_path, seed=p.eval_seed, sample=sample)  # as `evaluate --seed`
         report = evaluate_policy(
-            policy, config.env, p.eval_episodes, seed=0, progress=progress, policy_name=policy.name
+            policy,
+            config.env,
+            p.eval_episodes,
+            seed=p.eval_seed,
+            progress=progress,
+            policy_name=policy.name,
         )
         cov = report["summary"]["coverage_pct"]
         summary["eval"]["sampled" if sample else "greedy"] = {
             "episodes": p.eval_episodes,
+            "seed": p.eval_seed,
             "coverage_pct": cov["mean"],
             "coverage_pct_ci95": cov["ci95"],
         }
@@ -183,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget-clock", choices=("wall", "cpu"), help="override ppo.budget_clock")
     parser.add_argument("--seed", type=int, help="override ppo.seed")
     parser.add_argument("--eval-episodes", type=int, help="override ppo.eval_episodes")
+    parser.add_argument("--eval-seed", type=int, help="override ppo.eval_seed")
     parser.add_argument("--out", required=True, help="run folder for model.zip, summary.json")
     parser.add_argument("--progress", action="store_true", help="SB3 logs and progress bars")
     args = parser.parse_args(argv)
@@ -193,6 +206,7 @@ def main(argv: list[str] | None = None) -> int:
             "budget_clock": args.budget_clock,
             "seed": args.seed,
             "eval_episodes": args.eval_episodes,
+            "eval_seed": args.eval_seed,
         }
         changes = {k: v for k, v in changes.items() if v is not None}
         if changes:

@@ -173,6 +173,37 @@ def test_quick_table_has_every_row_and_column(tmp_path: Path) -> None:
     assert result["summary_sampled"] == {
         k: v for k, v in rep_s["summary"].items() if k != "coverage_curve"
     }
+    # every trial exported its summary; the table rebuilt from them alone has the same cells
+    summaries = out / "summaries"
+    assert len(list((summaries / "table1").glob("*.json"))) == 9
+    assert len(list((summaries / "table1" / "planners").glob("*.json"))) == 4 * len(PLANNERS)
+    rebuilt = reproduce_table1(
+        tmp_path / "rebuilt",
+        quick=True,
+        paper_dir=paper,
+        overrides=["train.warmup_steps=8"],
+        results_dir=summaries,
+        from_summaries=True,
+    )
+    text_r = rebuilt.path.read_text()
+    main_r = _first_table(text_r, "## Coverage % on held-out maps (Table 1)")
+    assert [r[0] for r in main_r] == labels
+    for row, row_r in zip(main, main_r, strict=True):
+        for cell, cell_r in zip(row[1:], row_r[1:], strict=True):
+            assert [float(x) for x in cell.split(" ± ")] == pytest.approx(
+                [float(x) for x in cell_r.split(" ± ")], abs=0.011
+            ), (row[0], cell, cell_r)
+    for s in SETTINGS:
+        heading = f"## Setting {s.replace('_', ' ')}"
+        detail, detail_r = _first_table(text, heading), _first_table(text_r, heading)
+        assert [r[:3] for r in detail] == [r[:3] for r in detail_r]
+        # makespans: the pooled statistic from the summaries, the same censored counts
+        for r, r_r in zip(detail, detail_r, strict=True):
+            for a, b in ((r[4], r_r[4]), (r[5], r_r[5])):
+                assert a.split("(")[1] == b.split("(")[1]
+                if not a.startswith("never"):
+                    assert float(a.split()[0]) == pytest.approx(float(b.split()[0]), abs=0.051)
+    assert "## Rows from run summaries" in text_r and "## Rows from run summaries" not in text
     # a trial cached from an older run (no sampled evaluation) renders "–", greedy unchanged
     del result["summary_sampled"], result["heldout_sampled"]
     (trial / "result.json").write_text(json.dumps(result))
@@ -212,13 +243,22 @@ def test_cli_quick_on_the_paper_configs(tmp_path: Path, capsys: pytest.CaptureFi
     assert code == 0
     text = (out / "table1.md").read_text()
     assert text.startswith("# Table 1 reproduction (--quick smoke budget")
-    main_rows = _first_table(text, "## Coverage % on held-out maps (Table 1)")
+    all_rows = _first_table(text, "## Coverage % on held-out maps (Table 1)")
+    # rows from the committed results/ summaries (MAPPO, the peer): not trained here
+    shipped = [r for r in all_rows if r[0].endswith(", shipped config")]
+    main_rows = [r for r in all_rows if r not in shipped]
     assert len(main_rows) == 10 + len(PLANNERS)
     assert all(len(r) == 1 + len(SETTINGS) and "–" not in r for r in main_rows)
+    assert "MAPPO (ETR), shipped config" in [r[0] for r in shipped]
+    for row in shipped:
+        for cell in row[1:]:
+            assert cell == "–" or re.fullmatch(r"\d+\.\d\d ± \d+\.\d\d \(\d+ seeds?\)", cell)
     entries = table1_configs()
     for s in SETTINGS:
         detail = _first_table(text, f"## Setting {s.replace('_', ' ')}")
+        detail = [r for r in detail if not r[0].endswith(", shipped config")]
         n_learned = sum(1 for e in entries if e.setting == s)
         assert len(detail) == n_learned + 2 + len(PLANNERS)
         assert all("–" not in row for row in detail)
+    assert "## Rows from run summaries" in text
     assert "written:" in capsys.readouterr().out

@@ -29,6 +29,13 @@ def test_peer_trainer_stops_at_its_budget_and_writes_a_summary(tmp_path: Path) -
     assert on_disk == summary
     for mode in ("greedy", "sampled"):
         assert 0.0 < summary["eval"][mode]["coverage_pct"] <= 100.0
+        assert summary["eval"][mode]["seed"] == 1  # Table 1's held-out maps
+    # a valid peer summary for `reproduce table1`, on eval seed 1 by itself
+    from covermarl.paper.summaries import load_peer_summaries
+
+    (run,) = load_peer_summaries(tmp_path / "summary.json")
+    assert run.eval_seed == 1 and run.eval_episodes == 2
+    assert run.greedy["coverage_pct"].mean == summary["eval"]["greedy"]["coverage_pct"]
     # the saved model evaluates through the `sb3:` spec with its normalisation
     policy = resolve_policy(f"sb3:{tmp_path / 'model.zip'}", env)
     assert isinstance(policy, SB3Policy) and policy._norm is not None
