@@ -56,7 +56,14 @@ from covermarl.training.config import (
 )
 from covermarl.training.logger import MetricsLogger, read_csv
 
-__all__ = ["NonFiniteLossError", "Trainer", "plot_training_curves", "train"]
+__all__ = [
+    "NonFiniteLossError",
+    "Trainer",
+    "TrainingInterrupted",
+    "plot_training_curves",
+    "sigint_requests_stop",
+    "train",
+]
 
 
 class TrainingInterrupted(CovermarlError):
@@ -66,7 +73,7 @@ class TrainingInterrupted(CovermarlError):
     exit_status = 130
 
 
-def _sigint_requests_stop(flag: threading.Event) -> Callable[[], None]:
+def sigint_requests_stop(flag: threading.Event) -> Callable[[], None]:
     """Make the first SIGINT only set `flag` (the loop stops at the next step boundary); the
     handler then steps aside so a second SIGINT raises KeyboardInterrupt. Returns the function
     that restores the previous handler. Outside the main thread (where signals cannot be
@@ -332,7 +339,7 @@ class Trainer:
         t0, steps0, upd0 = time.perf_counter(), self.env_steps, self.learner.updates
         last_cov, last_ret = float("nan"), float("nan")
         stop = threading.Event()
-        restore_sigint = _sigint_requests_stop(stop)
+        restore_sigint = sigint_requests_stop(stop)
         try:
             while self.episodes_done < target and not stop.is_set():
                 finished = self.collect(intrinsic_fn)

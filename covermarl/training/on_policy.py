@@ -10,6 +10,14 @@
     end:     greedy and sampled evaluation of `best.pt` (else the final actors) on
              `eval.episodes` maps of `eval.seed`.
 
+Ctrl-C (SIGINT), as in the off-policy loop: the first one lets the current rollout and its
+update finish, writes `last.pt` at that rollout boundary and the logs, and raises
+`TrainingInterrupted` (the command line prints how to resume and exits with 130). A
+`KeyboardInterrupt` that cannot wait (a second Ctrl-C, or one where no handler could be set)
+saves `last.pt` if it arrives at a rollout boundary (after the update and its log rows) and
+otherwise, mid-collection or mid-update, keeps the previous `last.pt` (the resumed logs are
+cut back to it); it also ends in `TrainingInterrupted`. `resume=True` continues either way.
+
 The run folder is the off-policy loop's: `config.yaml`, `episodes.csv`, `updates.csv`,
 `eval.csv`, `tb/`, `last.pt` (atomic, every `train.checkpoint_every` episodes and at the end),
 `best.pt`, `curves.png`, `final_eval.json` (greedy), plus `summary.json` (greedy and
@@ -29,6 +37,7 @@ import math
 import os
 import platform
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -61,7 +70,11 @@ from covermarl.training.config import (
     save_experiment_config,
 )
 from covermarl.training.logger import MetricsLogger
-from covermarl.training.off_policy import plot_training_curves
+from covermarl.training.off_policy import (
+    TrainingInterrupted,
+    plot_training_curves,
+    sigint_requests_stop,
+)
 
 __all__ = [
     "Collector",
@@ -319,10 +332,18 @@ def train(
                    file=sys.stderr, dynamic_ncols=True)  # fmt: skip
     steps_start = learner.env_steps
     stopped_early = False
+    stop = threading.Event()
+    restore_sigint = sigint_requests_stop(stop)
+    # "boundary": learner, collector and logs are at a rollout boundary (last.pt may be
+    # written); "rollout": collecting or updating (an interrupt keeps the previous last.pt)
+    phase = "boundary"
+    saved_at: int | None = learner.updates_done if resume else None
+    interrupted: str | None = None
     try:
-        while learner.updates_done < c.updates:
+        while learner.updates_done < c.updates and not stop.is_set():
             if stop_after_updates is not None and learner.updates_done >= stop_after_updates:
                 break
+            phase = "rollout"
             ta = time.perf_counter()
             collect(learner, col, buf)
             tb = time.perf_counter()
@@ -357,6 +378,7 @@ def train(
                     **metrics,
                 },
             )
+            phase = "boundary"
             if n_ep >= state["next_eval"] or (tc.eval_every and learner.updates_done == c.updates):
                 te = time.perf_counter()
                 rep = evaluate_policy(learner.policy(greedy=True), config.env, tc.eval_episodes,
@@ -383,6 +405,7 @@ def train(
             budget_out = timed and _budget_fraction(config, learner.updates_done, wall, cpu) >= 1
             if n_ep >= state["next_ckpt"] or done or budget_out:
                 save("last.pt")
+                saved_at = learner.updates_done
                 while state["next_ckpt"] <= n_ep:
                     state["next_ckpt"] += tc.checkpoint_every
             if bar is not None:
@@ -393,13 +416,31 @@ def train(
             if budget_out:
                 stopped_early = not done
                 break
-        if stop_after_updates is not None and learner.updates_done < c.updates:
+        if stop.is_set() and learner.updates_done < c.updates and not stopped_early:
             save("last.pt")
+            interrupted = f"saved {last} at this rollout boundary"
+        elif stop_after_updates is not None and learner.updates_done < c.updates:
+            save("last.pt")
+    except KeyboardInterrupt:
+        if phase == "boundary":
+            save("last.pt")
+            interrupted = f"saved {last} at this rollout boundary"
+        elif saved_at is not None:
+            interrupted = f"mid-rollout: kept {last} of update {saved_at}"
+        else:
+            interrupted = f"mid-rollout, before any checkpoint: no {last} to resume from"
     finally:
+        restore_sigint()
         if bar is not None:
             bar.close()
         logger.flush()
         logger.close()
+    if interrupted is not None:
+        how = f"; resume with: covermarl train --resume {run}" if last.is_file() else ""
+        raise TrainingInterrupted(
+            f"interrupted at update {learner.updates_done} of {c.updates} "
+            f"({len(col.episode_coverage)} episodes); {interrupted}; logs written{how}"
+        )
     wall, cpu = spent()
     load1 = os.getloadavg()
     plot_training_curves(run)
@@ -469,9 +510,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--summary", help="also copy the summary JSON here (e.g. results/ppo/...)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
     args = p.parse_args(argv)
     cfg = load_experiment_config(args.config, args.set)
-    summary = train(cfg, args.out, progress=not args.no_progress)
+    try:
+        summary = train(cfg, args.out, resume=args.resume, progress=not args.no_progress)
+    except TrainingInterrupted as err:
+        print(f"{err} (or this command with --resume)", file=sys.stderr)
+        return err.exit_status
     summary["command"] = " ".join(["python -m covermarl.training.on_policy", *sys.argv[1:]])
     summary["config_file"] = args.config
     if args.summary:
