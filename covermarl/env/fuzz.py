@@ -12,7 +12,16 @@ budget and checks after every step:
   number of moves; `covered` = visited cells; coverage in [0, 1]; battery never grows;
 - rewards finite and equal to the sum of their terms; `t <= max_steps`;
 - masked actions under `invalid_action="noop"` do not move the agent;
-- batched == single: env i of the batch equals a single env seeded the same, step by step.
+- batched == single: env i of the batch equals a single env seeded the same, step by step;
+- ETR visits channel: the team's counts (without `comm_range`), else at most them and >= 1 on
+  the agent's own cell; `coverage_map` blocks in [0, 1], covered <= free, adding up to the
+  free and covered cells; an extra `team_cover` term = its coefficient x the team's new cells
+  for every agent that acted.
+
+Configs are drawn from a seeded stream: small generated grids (random or warehouse) and, one
+config in seven or so, a shipped map file (`configs/layouts/*.yaml` lists, `configs/maps/`),
+with every `EnvConfig` switch drawn, `comm_range`, `coverage_map` and `extra_rewards` /
+`extra_reward_coefs` included; the same seed plays the same configs and actions.
 
 `tests/env/test_fuzz.py` runs a few seconds of it in CI; the benchmark docs run it longer:
 `covermarl bench fuzz --seconds 600`. Exit status 1 when any violation was found.
@@ -21,16 +30,22 @@ budget and checks after every step:
 from __future__ import annotations
 
 import argparse
+import functools
 import json
+import math
 import time
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from covermarl.checks import positive_float, positive_int
+from covermarl.config_io import configs_dir
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
+from covermarl.env.mapfiles import MapWarning, layout_entries
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
 
 __all__ = ["FuzzReport", "check_observation", "fuzz", "random_config", "run_config"]
@@ -51,7 +66,8 @@ class FuzzReport:
     violations: list[str] = field(default_factory=list)
     """One line per broken invariant (config and step named); empty = none found."""
     features: dict[str, int] = field(default_factory=dict)
-    """Configs per feature (pil, etr, battery, dynamic, fixed_starts, warehouse, noop)."""
+    """Configs per feature (pil, etr, battery, dynamic, fixed_starts, warehouse, noop,
+    comm_range, coverage_map, extra_rewards, map_file)."""
 
     def to_json(self) -> dict[str, Any]:
         """Plain dict (violations truncated to the first 20)."""
@@ -66,32 +82,83 @@ class FuzzReport:
         }
 
 
+MAX_MAP_CELLS = 4096
+"""Shipped map files larger than this (cells) are left out of the fuzz (checker cost)."""
+
+
+@functools.cache
+def shipped_maps() -> tuple[EnvConfig, ...]:
+    """Base configs on the shipped map files, in a fixed order: the entries of every
+    `configs/layouts/*.yaml` list (with their cell sizes), then the files of `configs/maps/`
+    no list names (at their own scale); read once per process, at most MAX_MAP_CELLS cells."""
+    entries: list[tuple[Path, float | None]] = []
+    for listing in sorted((configs_dir() / "layouts").glob("*.yaml")):
+        entries += layout_entries(listing)
+    named = {path.resolve() for path, _ in entries}
+    maps = configs_dir() / "maps"
+    if maps.is_dir():
+        entries += [(f, c) for f, c in layout_entries(maps) if f.resolve() not in named]
+    out: list[EnvConfig] = []
+    seen: set[tuple[Path, float | None]] = set()
+    for path, cell in entries:
+        if (path.resolve(), cell) in seen:
+            continue
+        seen.add((path.resolve(), cell))
+        with warnings.catch_warnings():  # conversion notes (MapWarning) are not the fuzz's
+            warnings.simplefilter("ignore", MapWarning)
+            cfg = EnvConfig(map_file=str(path.resolve()), cell_size_m=cell, n_agents=1)
+        if cfg.height * cfg.width <= MAX_MAP_CELLS:
+            out.append(cfg)
+    return tuple(out)
+
+
 def random_config(rng: np.random.Generator) -> EnvConfig:
-    """A random valid config: small grids, every switch of `EnvConfig` exercised."""
-    h, w = int(rng.integers(2, 11)), int(rng.integers(2, 11))
-    n_static = int(rng.integers(0, h * w // 4 + 1))
-    free = h * w - n_static
+    """A random valid config: small grids or a shipped map file, every switch of `EnvConfig`
+    exercised (observation kinds, battery, dynamic obstacles, fixed starts, generators,
+    `invalid_action`, `comm_range`, `coverage_map`, extra reward terms)."""
+    maps = shipped_maps()
+    base = maps[int(rng.integers(len(maps)))] if maps and rng.random() < 0.15 else None
+    if base is None:
+        h, w = int(rng.integers(2, 11)), int(rng.integers(2, 11))
+        n_static = int(rng.integers(0, h * w // 4 + 1))
+        free = h * w - n_static
+    else:
+        h, w, n_static, free = base.height, base.width, 0, base.free_cell_count()
     k = int(rng.integers(1, min(5, free) + 1))
     m = int(rng.integers(0, min(3, free - k) + 1))
     starts = None
-    if rng.random() < 0.3:  # fixed starts on a generated map: the generator keeps them free
+    if base is None and rng.random() < 0.3:  # fixed starts on a generated map: kept free
         cells = rng.choice(h * w, size=k, replace=False)
         starts = tuple((int(c) // w, int(c) % w) for c in cells)
+    extra: tuple[Any, ...] = ()
+    coefs: tuple[float, ...] = ()
+    if rng.random() < 0.3:
+        extra, coefs = ("team_cover",), (float(rng.choice([0.0, 0.5, 2.0])),)
+    fields: dict[str, Any] = {
+        "n_agents": k,
+        "agent_starts": starts,
+        "n_dynamic_obstacles": m,
+        "dynamic_starts": None,
+        "max_steps": int(rng.integers(1, 40)),
+        "observation": "pil" if rng.random() < 0.5 else "etr",
+        "window": int(rng.choice([3, 5, 7])),
+        "battery_capacity": None if rng.random() < 0.5 else float(rng.choice([0.3, 1.0, 3.0])),
+        "idle_drain": float(rng.choice([0.0, 0.05])),
+        "d_margin": int(rng.integers(0, 3)),
+        "invalid_action": "noop" if rng.random() < 0.3 else "raise",
+        "comm_range": None if rng.random() < 0.5 else int(rng.integers(0, 5)),
+        "coverage_map": 0 if rng.random() < 0.5 else int(rng.choice([3, 5, 7])),
+        "extra_rewards": extra,
+        "extra_reward_coefs": coefs,
+    }
+    if base is not None:
+        return base.replace(**fields)
     return EnvConfig(
         height=h,
         width=w,
         n_static_obstacles=n_static,
         map_generator="warehouse" if rng.random() < 0.25 else "random",
-        n_agents=k,
-        agent_starts=starts,
-        n_dynamic_obstacles=m,
-        max_steps=int(rng.integers(1, 40)),
-        observation="pil" if rng.random() < 0.5 else "etr",
-        window=int(rng.choice([3, 5, 7])),
-        battery_capacity=None if rng.random() < 0.5 else float(rng.choice([0.3, 1.0, 3.0])),
-        idle_drain=float(rng.choice([0.0, 0.05])),
-        d_margin=int(rng.integers(0, 3)),
-        invalid_action="noop" if rng.random() < 0.3 else "raise",
+        **fields,
     )
 
 
@@ -143,6 +210,68 @@ def check_observation(cfg: EnvConfig, world: World, obs: Observation, where: str
             bad.append(f"{at}: episode starts at {agents}, not at agent_starts")
     if not (np.isfinite(obs.vector).all() and np.isfinite(obs.state_vector).all()):
         bad.append(f"{where}: non-finite observation vector")
+    if cfg.observation == "etr":
+        bad += _check_visits_channel(cfg, world, obs, where)
+    bad += _check_coverage_map(cfg, world, obs, where)
+    return bad
+
+
+def _team_windows(cfg: EnvConfig, world: World) -> np.ndarray:
+    """(E,k,z,z) min(V_tot, 255) around every agent, 0 outside the grid."""
+    p = cfg.window // 2
+    e_n, k = world.agent_pos.shape[:2]
+    padded = np.pad(np.minimum(world.visits, 255), ((0, 0), (p, p), (p, p)))
+    out = np.zeros((e_n, k, cfg.window, cfg.window), dtype=np.int64)
+    for e in range(e_n):
+        for i in range(k):
+            r, c = world.agent_pos[e, i]
+            out[e, i] = padded[e, r : r + cfg.window, c : c + cfg.window]
+    return out
+
+
+def _check_visits_channel(cfg: EnvConfig, world: World, obs: Observation, where: str) -> list[str]:
+    """ETR visits: the team's V_tot without a range; with `comm_range`, what an agent knows
+    is at most V_tot and includes its own cell (it started there or entered it)."""
+    team = _team_windows(cfg, world)
+    seen = obs.grid[:, :, 2].astype(np.int64)
+    if cfg.comm_range is None:
+        if not np.array_equal(seen, team):
+            return [f"{where}: ETR visits channel != the team's visit counts"]
+        return []
+    bad = []
+    if (seen > team).any():
+        bad.append(f"{where}: an agent knows more visits than the team made")
+    p = cfg.window // 2
+    if (seen[:, :, p, p] < 1).any():
+        bad.append(f"{where}: an agent does not know its own cell is visited")
+    return bad
+
+
+def _check_coverage_map(cfg: EnvConfig, world: World, obs: Observation, where: str) -> list[str]:
+    """`coverage_map` = G: fractions in [0, 1], covered <= free per block, and (every block in
+    view from anywhere) the blocks add up to the free cells and to the covered ones (with a
+    range: at most the covered ones)."""
+    cmap = obs.coverage_map
+    e_n, k = world.agent_pos.shape[:2]
+    g = cfg.coverage_map
+    if g == 0:
+        return [] if cmap.shape == (e_n, k, 2, 0, 0) else [f"{where}: coverage map while off"]
+    if cmap.shape != (e_n, k, 2, g, g):
+        return [f"{where}: coverage map shape {cmap.shape} != {(e_n, k, 2, g, g)}"]
+    if not np.isfinite(cmap).all() or cmap.min() < 0 or cmap.max() > 1 + 1e-6:
+        return [f"{where}: coverage map values outside [0, 1]"]
+    bad = []
+    if (cmap[:, :, 0] > cmap[:, :, 1] + 1e-6).any():
+        bad.append(f"{where}: a block is more covered than free")
+    b = math.ceil(max(cfg.height, cfg.width) / (g // 2 + 1))
+    cells = cmap.astype(np.float64).sum((-2, -1)) * b * b  # (E,k,2)
+    if not np.allclose(cells[:, :, 1], world.free_cells[:, None], atol=1e-2):
+        bad.append(f"{where}: coverage map free cells != the map's")
+    covered = world.covered[:, None].astype(np.float64)
+    if cfg.comm_range is None and not np.allclose(cells[:, :, 0], covered, atol=1e-2):
+        bad.append(f"{where}: coverage map covered cells != the team's")
+    if (cells[:, :, 0] > covered + 1e-2).any():
+        bad.append(f"{where}: coverage map shows more covered cells than the team's")
     return bad
 
 
@@ -160,6 +289,16 @@ def check_step(
         bad.append(f"{where}: non-finite reward terms")
     if not np.allclose(result.reward, result.reward_terms.sum(-1), atol=1e-4):
         bad.append(f"{where}: reward != sum of its terms")
+    if result.reward_terms.shape[-1] != 4 + len(cfg.extra_rewards):
+        bad.append(f"{where}: {result.reward_terms.shape[-1]} reward terms for the config's")
+    elif "team_cover" in cfg.extra_rewards:
+        j = 4 + cfg.extra_rewards.index("team_cover")
+        coef = cfg.extra_reward_coefs[j - 4]
+        for e in np.flatnonzero(~result.done):
+            gained = float(after.covered[e] - before.covered[e])
+            want = np.where(before.alive[e], coef * gained, 0.0)
+            if not np.allclose(result.reward_terms[e, :, j], want, atol=1e-4):
+                bad.append(f"{where} env {e}: team_cover term != coef x the team's new cells")
     for e in np.flatnonzero(~result.done):
         at = f"{where} env {e}"
         if (after.visits[e] < before.visits[e]).any():
@@ -238,6 +377,10 @@ def run_config(
         ("fixed_starts", cfg.agent_starts is not None),
         ("warehouse", cfg.map_generator == "warehouse"),
         ("noop", cfg.invalid_action == "noop"),
+        ("comm_range", cfg.comm_range is not None),
+        ("coverage_map", cfg.coverage_map > 0),
+        ("extra_rewards", bool(cfg.extra_rewards)),
+        ("map_file", cfg.map_file is not None),
     ):
         report.features[feature] = report.features.get(feature, 0) + int(on)
 

@@ -55,7 +55,7 @@ import numpy as np
 import yaml
 from scipy import ndimage
 
-from covermarl.config_io import ConfigError, configs_dir
+from covermarl.config_io import ConfigError, configs_dir, load_yaml
 
 MOVINGAI_FREE = frozenset(".GS")
 MOVINGAI_BLOCKED = frozenset("@OTW")
@@ -133,6 +133,39 @@ class MapData:
         if self.n_dynamic_obstacles:
             text += f"; {self.n_dynamic_obstacles} dynamic obstacles"
         return text
+
+
+def layout_entries(spec: str | Path, what: str = "layouts") -> list[tuple[Path, float | None]]:
+    """(map file, cell_size_m or None) of a set of layouts: every map file (`.map`, `.yaml`)
+    of a folder (sorted; cell size None), or the `layouts` list of a YAML file (paths relative
+    to that file; an entry is a path or `{map_file: PATH, cell_size_m: M}`). `what` names the
+    source in errors (`ConfigError`)."""
+    p = Path(spec)
+    entries: list[tuple[Path, float | None]] = []
+    if p.is_dir():
+        entries = [(f, None) for f in sorted(p.iterdir()) if f.suffix in (".map", ".yaml", ".yml")]
+    elif p.is_file():
+        data = load_yaml(p)
+        unknown = sorted(set(data) - {"layouts"})
+        items = data.get("layouts")
+        if unknown or not isinstance(items, list) or not items:
+            raise ConfigError(f"{p}: expected one key `layouts` with a non-empty list")
+        for i, item in enumerate(items):
+            if isinstance(item, str):
+                entries.append((p.parent / item, None))
+            elif isinstance(item, dict) and set(item) <= {"map_file", "cell_size_m"}:
+                if "map_file" not in item:
+                    raise ConfigError(f"{p}: layouts[{i}] needs map_file")
+                entries.append((p.parent / str(item["map_file"]), item.get("cell_size_m")))
+            else:
+                raise ConfigError(
+                    f"{p}: layouts[{i}] must be a path or {{map_file, cell_size_m}}, got {item!r}"
+                )
+    else:
+        raise ConfigError(f"{what} {spec}: no such folder or file")
+    if not entries:
+        raise ConfigError(f"{what} {spec}: no map files (.map, .yaml) there")
+    return entries
 
 
 def resolve_map_path(path: str | Path) -> Path:

@@ -17,10 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from covermarl.config_io import ConfigError, load_yaml, to_dict
+from covermarl.config_io import ConfigError, to_dict
 from covermarl.env.config import EnvConfig, load_env_preset
 from covermarl.env.config import load_env_config as load_config_file
 from covermarl.env.core import CoverageCore
+from covermarl.env.mapfiles import layout_entries
 from covermarl.errors import CovermarlError
 from covermarl.evaluation import metrics as M
 from covermarl.evaluation.seeds import eval_seeds
@@ -320,36 +321,10 @@ def load_env_config(config: str | None, preset: str | None) -> EnvConfig:
 
 def layout_configs(spec: str | Path, base: EnvConfig) -> list[tuple[str, EnvConfig]]:
     """(name, config) per layout of `--layouts`: `base` on each map file of a folder (sorted)
-    or of a YAML file's `layouts` list (paths relative to that file; an entry is a path or
-    `{map_file: PATH, cell_size_m: M}`). Fixed starts of `base` are dropped (they belong to
-    its own map)."""
-    p = Path(spec)
-    entries: list[tuple[Path, float | None]] = []
-    if p.is_dir():
-        entries = [(f, None) for f in sorted(p.iterdir()) if f.suffix in (".map", ".yaml", ".yml")]
-    elif p.is_file():
-        data = load_yaml(p)
-        unknown = sorted(set(data) - {"layouts"})
-        items = data.get("layouts")
-        if unknown or not isinstance(items, list) or not items:
-            raise ConfigError(f"{p}: expected one key `layouts` with a non-empty list")
-        for i, item in enumerate(items):
-            if isinstance(item, str):
-                entries.append((p.parent / item, None))
-            elif isinstance(item, dict) and set(item) <= {"map_file", "cell_size_m"}:
-                if "map_file" not in item:
-                    raise ConfigError(f"{p}: layouts[{i}] needs map_file")
-                entries.append((p.parent / str(item["map_file"]), item.get("cell_size_m")))
-            else:
-                raise ConfigError(
-                    f"{p}: layouts[{i}] must be a path or {{map_file, cell_size_m}}, got {item!r}"
-                )
-    else:
-        raise ConfigError(f"--layouts {spec}: no such folder or file")
-    if not entries:
-        raise ConfigError(f"--layouts {spec}: no map files (.map, .yaml) there")
+    or of a YAML file's `layouts` list (`covermarl.env.mapfiles.layout_entries`). Fixed starts
+    of `base` are dropped (they belong to its own map)."""
     out = []
-    for path, cell in entries:
+    for path, cell in layout_entries(spec, "--layouts"):
         cfg = base.replace(
             map_file=str(path), cell_size_m=cell, agent_starts=None, dynamic_starts=None
         )
