@@ -4,7 +4,11 @@
 One off-policy `--config`: its per-agent and shared variants (the original report). An
 on-policy config (MAPPO / IPPO), or several `--config`s: collection and end-to-end training
 env steps/s of each config as written, measured one after the other in this process, and,
-when both kinds are given, the on-policy / off-policy ratios of the first of each kind."""
+when both kinds are given, the on-policy / off-policy ratios of the first of each kind.
+
+With several `--config`s, each `--set KEY=VALUE` applies to every config that has KEY (a
+field of its sections, e.g. `algo.minibatches` for MAPPO only, `env.window` for all); a KEY
+no config has is an error. Each row lists the overrides it got."""
 
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ from typing import Any
 
 from covermarl.algos import learner_class
 from covermarl.checks import input_file, positive_int
+from covermarl.config_io import ConfigError, flatten
 from covermarl.training.bench import bench_on_policy, bench_train
 from covermarl.training.config import ExperimentConfig, load_experiment_config
 
@@ -51,11 +56,47 @@ def _set_threads(config: ExperimentConfig) -> None:
         torch.set_num_threads(config.train.torch_threads)
 
 
-def _compare(args: argparse.Namespace, configs: list[tuple[str, ExperimentConfig]]) -> int:
+def _has_key(flat: dict[str, Any], key: str) -> bool:
+    return key in flat or any(k.startswith(key + ".") for k in flat)
+
+
+def load_configs(
+    paths: list[str], overrides: list[str]
+) -> list[tuple[str, ExperimentConfig, list[str]]]:
+    """(path, config, the overrides it got) per `--config`. One config takes every override
+    (an unknown key is its `ConfigError`); with several, an override goes to each config
+    that has its key, and a key none of them has raises `ConfigError` naming the configs."""
+    if len(paths) == 1:
+        return [(paths[0], load_experiment_config(paths[0], overrides), list(overrides))]
+    flats = [flatten(load_experiment_config(p).to_dict()) for p in paths]
+    got: list[list[str]] = [[] for _ in paths]
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} must look like key=value")
+        key = item.split("=", 1)[0].strip()
+        hits = [i for i, flat in enumerate(flats) if _has_key(flat, key)]
+        if not hits:
+            raise ConfigError(
+                f"--set {item}: {key!r} is a key of none of the configs ({', '.join(paths)})"
+            )
+        for i in hits:
+            got[i].append(item)
+    out = []
+    for path, items in zip(paths, got, strict=True):
+        try:
+            out.append((path, load_experiment_config(path, items), items))
+        except ConfigError as err:
+            raise ConfigError(f"--config {path}: {err}") from err
+    return out
+
+
+def _compare(
+    args: argparse.Namespace, configs: list[tuple[str, ExperimentConfig, list[str]]]
+) -> int:
     """Each config as written: collection and end-to-end training env steps/s."""
     load0 = os.getloadavg()
     rows: list[dict[str, Any]] = []
-    for path, config in configs:
+    for path, config, items in configs:
         _set_threads(config)
         if learner_class(config.algo.name).on_policy:
             row = bench_on_policy(config, args.rollouts)
@@ -74,7 +115,7 @@ def _compare(args: argparse.Namespace, configs: list[tuple[str, ExperimentConfig
                 "update_s": v["update_s"],
             }
         rows.append({"config": path, "on_policy": learner_class(config.algo.name).on_policy,
-                     **row})  # fmt: skip
+                     "overrides": items, **row})  # fmt: skip
     out: dict[str, Any] = {"configs": rows}
     on = [r for r in rows if r["on_policy"]]
     off = [r for r in rows if not r["on_policy"]]
@@ -89,9 +130,11 @@ def _compare(args: argparse.Namespace, configs: list[tuple[str, ExperimentConfig
         print(json.dumps(out, indent=2))
         return 0
     for r in rows:
+        sets = f" [--set {' '.join(r['overrides'])}]" if r["overrides"] else ""
         print(
-            f"{r['config']} ({r['learner']}): collection {r['collect_env_steps_per_s']:.0f} "
-            f"env steps/s, training end to end {r['train_env_steps_per_s']:.0f} env steps/s"
+            f"{r['config']}{sets} ({r['learner']}): collection "
+            f"{r['collect_env_steps_per_s']:.0f} env steps/s, training end to end "
+            f"{r['train_env_steps_per_s']:.0f} env steps/s"
         )
     if "ratios" in out:
         q = out["ratios"]
@@ -110,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides)
     if args.device:
         overrides.append(f"train.device={args.device}")
-    configs = [(path, load_experiment_config(path, overrides)) for path in args.config]
+    configs = load_configs(list(args.config), overrides)
     if len(configs) > 1 or learner_class(configs[0][1].algo.name).on_policy:
         return _compare(args, configs)
     config = configs[0][1]

@@ -236,3 +236,36 @@ def test_demo_on_policy_budget_and_interrupted_runs(tmp_path: Path) -> None:
     assert json.loads((out / "summary.json").read_text())["updates"] == 10
     done, finished = on_policy.checkpoint_progress(read_checkpoint(out / "last.pt"))
     assert finished and done == summary["episodes"]
+
+
+def test_bench_train_set_goes_to_every_config_that_has_the_key(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from covermarl.cli.bench_train import load_configs
+    from covermarl.config_io import ConfigError
+
+    ppo, maddpg = tmp_path / "ppo.yaml", tmp_path / "maddpg.yaml"
+    ppo.write_text(yaml.safe_dump(TINY_PPO))
+    maddpg.write_text(yaml.safe_dump(TINY))
+    sets = ["algo.rollout_length=4", "env.max_steps=6", "model.actor_hidden=[8]"]
+    (_, c1, got1), (_, c2, got2) = load_configs([str(ppo), str(maddpg)], sets)
+    assert got1 == sets and c1.algo.rollout_length == 4 and c1.env.max_steps == 6
+    assert got2 == sets[1:] and c2.env.max_steps == 6 and c2.model.actor_hidden == (8,)
+    with pytest.raises(ConfigError, match=r"'algo\.bogus' is a key of none of the configs"):
+        load_configs([str(ppo), str(maddpg)], ["algo.bogus=1"])
+    with pytest.raises(ConfigError, match=rf"--config {ppo}: .*minibatches"):
+        load_configs([str(ppo), str(maddpg)], ["algo.minibatches=0"])
+    # one config keeps the old rule: every override, an unknown key is its error
+    with pytest.raises(ConfigError, match="bogus"):
+        load_configs([str(maddpg)], ["algo.bogus=1"])
+
+    argv = ["bench", "train", "--config", str(ppo), "--config", str(maddpg), "--rollouts", "2",
+            "--updates", "1", "--steps", "1", "--json", "--set", "algo.rollout_length=4",
+            "--set", "train.num_envs=3"]  # fmt: skip
+    assert main(argv) == 0
+    first, second = json.loads(capsys.readouterr().out)["configs"]
+    assert first["overrides"] == ["algo.rollout_length=4", "train.num_envs=3"]
+    assert first["env_steps"] == 2 * 8 * 4  # rollouts x E x the overridden T
+    assert second["overrides"] == ["train.num_envs=3"] and second["num_envs"] == 3
+    assert main([*argv[:-4], "--set", "algo.nope=1"]) == 2
+    assert "is a key of none of the configs" in capsys.readouterr().err
