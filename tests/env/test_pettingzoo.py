@@ -230,6 +230,62 @@ def test_human_render_mode_is_offered_and_draws_nothing_headless() -> None:
     assert env._window is None
 
 
+def test_human_render_draws_every_frame_in_a_window_and_closes_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The drawing path itself, headless: the Agg canvas stands in for a window (pyplot is
+    told the backend is an interactive one; show and pause are recorded, not run)."""
+    import matplotlib.pyplot as plt
+
+    from covermarl.env.render import rgb_frame
+
+    plt.switch_backend("agg")  # never a real window, even where a display exists
+    calls: dict[str, list[Any]] = {"show": [], "pause": []}
+    monkeypatch.setattr(plt, "get_backend", lambda: "TkAgg")
+    monkeypatch.setattr(plt, "show", lambda *a, **k: calls["show"].append(k))
+    monkeypatch.setattr(plt, "pause", lambda s: calls["pause"].append(s))
+    env = covermarl.parallel_env(render_mode="human", **CONFIGS[3])
+    env.reset(seed=0)
+    window = env._window
+    assert window is not None and window.drawing is True
+    fig = window._fig
+    assert plt.fignum_exists(fig.number) and fig.get_label() == env.metadata["name"]
+    first = rgb_frame(env.core.world, 0)
+    assert np.array_equal(window._image.get_array(), first)
+    assert calls["show"] == [{"block": False}] and calls["pause"] == [
+        1 / env.metadata["render_fps"]
+    ]
+    # every step redraws the same window with the new frame
+    for _ in range(3):  # each agent takes its first allowed move (NoOp when boxed in)
+        masks = {a: o["action_mask"] for a, o in env._agent_obs(env.agents).items()}
+        env.step({a: int(np.flatnonzero(m)[0]) for a, m in masks.items()})
+    assert window._fig is fig and len(calls["show"]) == 1 and len(calls["pause"]) == 4
+    now = rgb_frame(env.core.world, 0)
+    assert np.array_equal(window._image.get_array(), now) and not np.array_equal(now, first)
+    assert env.render() is None and len(calls["pause"]) == 5
+    env.close()
+    assert env._window is None and not plt.fignum_exists(fig.number)
+    env.close()  # closing twice is fine
+
+
+def test_human_render_without_a_display_warns_once_and_stops_drawing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import matplotlib.pyplot as plt
+
+    def no_display(*args: Any, **kwargs: Any) -> Any:
+        raise RuntimeError("no $DISPLAY")
+
+    monkeypatch.setattr(plt, "get_backend", lambda: "TkAgg")
+    monkeypatch.setattr(plt, "subplots", no_display)
+    env = covermarl.parallel_env(render_mode="human", **CONFIGS[3])
+    with pytest.warns(UserWarning, match="cannot open a window .*no \\$DISPLAY"):
+        env.reset(seed=0)
+    assert env._window is not None and env._window.drawing is False
+    env.step({a: 4 for a in env.agents})  # no second try, no second warning
+    env.close()
+
+
 def test_max_cycles_is_max_steps() -> None:
     env = covermarl.parallel_env(max_cycles=7)
     assert env.config.max_steps == 7
