@@ -24,7 +24,37 @@ def map_fields(env: EnvConfig) -> dict[str, Any]:
     return d
 
 
-def map_differences(a: EnvConfig, b: EnvConfig) -> list[str]:
-    """The map-deciding fields where `a` and `b` differ (empty: they play the same maps)."""
-    fa, fb = map_fields(a), map_fields(b)
+OBSERVATION_FIELDS: tuple[str, ...] = ("observation", "window", "comm_range", "coverage_map")
+"""Env fields that change only what agents observe."""
+
+REWARD_FIELDS: tuple[str, ...] = (
+    "reward_cover",
+    "overlap_scale",
+    "overlap_power",
+    "overlap_cap",
+    "lambda2",
+    "lambda3",
+    "collision_penalty",
+    "proximity_penalty",
+    "d_margin",
+    "extra_rewards",
+    "extra_reward_coefs",
+)
+"""Env fields that change only the reward (`lambda1` also drains the battery, so it stays
+out of this list)."""
+
+
+def episode_fields(env: EnvConfig) -> dict[str, Any]:
+    """The env fields that decide the held-out episodes a policy is measured on (maps, team,
+    obstacles, horizon, battery): everything but `OBSERVATION_FIELDS` and `REWARD_FIELDS`,
+    which are part of a method (what it observes, what it is trained on)."""
+    d: dict[str, Any] = to_dict(env)
+    for key in (*OBSERVATION_FIELDS, *REWARD_FIELDS):
+        d.pop(key)
+    return d
+
+
+def episode_differences(a: EnvConfig, b: EnvConfig) -> list[str]:
+    """The `episode_fields` where `a` and `b` differ (empty: the same held-out episodes)."""
+    fa, fb = episode_fields(a), episode_fields(b)
     return sorted(k for k in fa if fa[k] != fb.get(k))

@@ -2,7 +2,7 @@
 
 Layout of a results folder (one small JSON per run; never checkpoints):
 
-    ppo/*.json                        on-policy runs (MAPPO / IPPO), written by
+    ppo/**/*.json                     on-policy runs (MAPPO / IPPO), written by
                                       `python -m covermarl.training.on_policy ... --summary F`
     peers/<stem>.json                 a peer run: `benchmarks/sb3_maskable_ppo.py`'s summary.json
     peers/<stem>_heldout_seed<k>.json that peer's held-out evaluation on eval seed k
@@ -16,9 +16,10 @@ naming the file and the field.
 
 Which summaries count for a Table 1 cell (the rule):
 
-1. The cell is the setting `<H>x<W>_w<window>` of the summary's env; the env must generate
-   the same maps as the table's env of that setting (every field but `observation` and
-   `window` equal), else the file is skipped (listed with the reason).
+1. The cell is the setting `<H>x<W>_w<window>` of the summary's env; the env must play the
+   same held-out episodes as the table's env of that setting (`cells.episode_fields` equal:
+   everything but the observation and reward fields, which belong to the method and so to
+   its variant), else the file is skipped (listed with the reason).
 2. Its held-out evaluation must be on the table's maps (base seed = the table's eval seed),
    else skipped (e.g. a peer's own evaluation on seed 0 when no `_heldout_seed1` file exists).
 3. Its *variant* is its config (parsed with today's dataclasses, so keys added since take
@@ -551,7 +552,7 @@ def load_results(results_dir: str | Path, table1: bool = False) -> list[RunSumma
     """Every summary of a results folder (see the module docstring); `table1`: also the
     reproduce trials and planners. Missing sub-folders are empty."""
     root = Path(results_dir)
-    runs = [load_on_policy_summary(p) for p in sorted((root / "ppo").glob("*.json"))]
+    runs = [load_on_policy_summary(p) for p in sorted((root / "ppo").rglob("*.json"))]
     peers = sorted((root / "peers").glob("*.json"))
     heldout: dict[str, list[Path]] = {}
     for p in peers:

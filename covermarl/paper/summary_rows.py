@@ -16,7 +16,7 @@ from typing import Any
 from covermarl.config_io import configs_dir, flatten, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.evaluation.stats import t_halfwidth
-from covermarl.paper.cells import map_differences, setting_of
+from covermarl.paper.cells import episode_differences, setting_of
 from covermarl.paper.summaries import (
     METHOD_LABELS,
     METRICS,
@@ -209,9 +209,10 @@ def build_rows(
         if s not in envs:
             out.skipped.append((run.files, f"setting {s} is not a column of this table"))
             continue
-        diff = map_differences(run.env, envs[s])
+        diff = episode_differences(run.env, envs[s])
         if diff:
-            out.skipped.append((run.files, f"env differs from the table's {s} maps in {diff}"))
+            why = f"env differs from the table's {s} episodes in {diff}"
+            out.skipped.append((run.files, why))
             continue
         if run.eval_seed != eval_seed:
             out.skipped.append(

@@ -322,7 +322,9 @@ def summary_listing(
         "## Rows from run summaries",
         "",
         "Rule (`covermarl.paper.summaries`): a summary counts for a cell when its env plays "
-        "the cell's maps and it was evaluated on the table's eval seed; summaries of one "
+        "the cell's episodes (maps, team, obstacles, horizon, battery; its observation and "
+        "reward fields are part of its variant) and it was evaluated on the table's eval "
+        "seed; summaries of one "
         "method, cell and config variant (the config without seed, wall-clock cap, threads, "
         "progress-check and checkpoint cadence: `SUPERVISION`) are the seeds of one row; "
         "the variant of the shipped config is the Table 1 row, every other variant its own "

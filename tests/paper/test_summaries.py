@@ -227,6 +227,9 @@ def test_seeds_aggregate_variants_stay_apart_and_skips_are_listed(tmp_path: Path
         _write(results / "ppo" / f"w9_seed{seed}.json", obj)
     old = _ppo_summary(paper, "10x10_w9", 0, 50.0, ("algo.minibatches=1",))
     _write(results / "ppo" / "w9_old.json", old)
+    # another reward is another variant of the method, on the same episodes (a sub-folder)
+    shaped = _ppo_summary(paper, "10x10_w9", 0, 60.0, ("env.reward_cover=5",))
+    _write(results / "ppo" / "explore" / "w9_shaped.json", shaped)
     other_maps = _ppo_summary(paper, "10x10_w3", 0, 40.0, ("env.n_static_obstacles=7",))
     _write(results / "ppo" / "w3_other_maps.json", other_maps)
     other_eval = _ppo_summary(paper, "20x20_w5", 0, 40.0, ("eval.seed=3",))
@@ -248,10 +251,12 @@ def test_seeds_aggregate_variants_stay_apart_and_skips_are_listed(tmp_path: Path
     # the makespan pools the episodes of the three seeds: 3 x 8 reached, 3 x 2 censored
     assert row.censored["steps_to_95"] == (6, 30)
     assert row.stats["steps_to_95"].n == 24
-    (old_row,) = [r for r in tables.other if r.policy == "greedy"]
-    assert old_row.coverage.mean == 50.0 and not old_row.shipped
-    assert old_row.differs == ("algo.minibatches 1 (shipped 4)",)
+    others = {r.coverage.mean: r for r in tables.other if r.policy == "greedy"}
+    assert sorted(others) == [50.0, 60.0]
+    old_row = others[50.0]
+    assert not old_row.shipped and old_row.differs == ("algo.minibatches 1 (shipped 4)",)
     assert old_row.digest in old_row.label
+    assert others[60.0].differs == ("env.reward_cover 5 (shipped 10)",)
     peer = tables.row("10x10_w9", "peer")
     assert peer is not None and peer.coverage.mean == 80.0  # the held-out file, not seed 0
     reasons = dict(tables.skipped)

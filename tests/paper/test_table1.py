@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from covermarl.config_io import configs_dir
 from covermarl.paper.table1 import (
     PAPER,
     PLANNERS,
@@ -249,7 +250,17 @@ def test_cli_quick_on_the_paper_configs(tmp_path: Path, capsys: pytest.CaptureFi
     main_rows = [r for r in all_rows if r not in shipped]
     assert len(main_rows) == 10 + len(PLANNERS)
     assert all(len(r) == 1 + len(SETTINGS) and "–" not in r for r in main_rows)
-    assert "MAPPO (ETR), shipped config" in [r[0] for r in shipped]
+    # exactly the rows the committed summaries make by the rule (whatever results/ holds now)
+    from covermarl.paper.summaries import load_results
+    from covermarl.paper.summary_rows import build_rows, shipped_reference
+    from covermarl.paper.table1 import setting_envs
+
+    envs = setting_envs(table1_configs())
+    rows = build_rows(load_results(configs_dir().parent / "results"), envs, 1, shipped_reference())
+    expected = {
+        f"{row.label}, shipped config" for rs in rows.shipped.values() for row in rs.values()
+    }
+    assert sorted(r[0] for r in shipped) == sorted(expected)
     for row in shipped:
         for cell in row[1:]:
             assert cell == "–" or re.fullmatch(r"\d+\.\d\d ± \d+\.\d\d \(\d+ seeds?\)", cell)
