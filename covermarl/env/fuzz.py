@@ -15,8 +15,8 @@ budget and checks after every step:
 - batched == single: env i of the batch equals a single env seeded the same, step by step;
 - ETR visits channel: the team's counts (without `comm_range`), else at most them and >= 1 on
   the agent's own cell; `coverage_map` blocks in [0, 1], covered <= free, adding up to the
-  free and covered cells; an extra `team_cover` term = its coefficient x the team's new cells
-  for every agent that acted.
+  free and covered cells; the extra terms: `team_cover` = its coefficient x the team's new
+  cells and `step_cost` = -its coefficient, for every agent that acted (0 for the others).
 
 Configs are drawn from a seeded stream: small generated grids (random or warehouse) and, one
 config in seven or so, a shipped map file (`configs/layouts/*.yaml` lists, `configs/maps/`),
@@ -37,13 +37,13 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 
 from covermarl.checks import positive_float, positive_int
 from covermarl.config_io import configs_dir
-from covermarl.env.config import EnvConfig
+from covermarl.env.config import EnvConfig, ExtraReward
 from covermarl.env.core import CoverageCore
 from covermarl.env.mapfiles import MapWarning, layout_entries
 from covermarl.env.types import ACTION_DELTAS, NOOP, Observation, StepResult, World
@@ -131,9 +131,11 @@ def random_config(rng: np.random.Generator) -> EnvConfig:
         cells = rng.choice(h * w, size=k, replace=False)
         starts = tuple((int(c) // w, int(c) % w) for c in cells)
     extra: tuple[Any, ...] = ()
-    coefs: tuple[float, ...] = ()
-    if rng.random() < 0.3:
-        extra, coefs = ("team_cover",), (float(rng.choice([0.0, 0.5, 2.0])),)
+    if rng.random() < 0.4:  # a random non-empty subset of the extra terms, in random order
+        names = list(get_args(ExtraReward))
+        n = int(rng.integers(1, len(names) + 1))
+        extra = tuple(names[int(i)] for i in rng.permutation(len(names))[:n])
+    coefs = tuple(float(rng.choice([0.0, 0.5, 2.0])) for _ in extra)
     fields: dict[str, Any] = {
         "n_agents": k,
         "agent_starts": starts,
@@ -291,14 +293,19 @@ def check_step(
         bad.append(f"{where}: reward != sum of its terms")
     if result.reward_terms.shape[-1] != 4 + len(cfg.extra_rewards):
         bad.append(f"{where}: {result.reward_terms.shape[-1]} reward terms for the config's")
-    elif "team_cover" in cfg.extra_rewards:
-        j = 4 + cfg.extra_rewards.index("team_cover")
-        coef = cfg.extra_reward_coefs[j - 4]
-        for e in np.flatnonzero(~result.done):
-            gained = float(after.covered[e] - before.covered[e])
-            want = np.where(before.alive[e], coef * gained, 0.0)
-            if not np.allclose(result.reward_terms[e, :, j], want, atol=1e-4):
-                bad.append(f"{where} env {e}: team_cover term != coef x the team's new cells")
+    else:
+        pairs = zip(cfg.extra_rewards, cfg.extra_reward_coefs, strict=True)
+        for j, (name, coef) in enumerate(pairs):
+            for e in np.flatnonzero(~result.done):
+                if name == "team_cover":  # every agent that acted: the team's new cells
+                    want = coef * float(after.covered[e] - before.covered[e])
+                elif name == "step_cost":  # -1 for every agent that acted
+                    want = -coef
+                else:  # a term this checker does not know: only the sum above
+                    continue
+                want_k = np.where(before.alive[e], want, 0.0)
+                if not np.allclose(result.reward_terms[e, :, 4 + j], want_k, atol=1e-4):
+                    bad.append(f"{where} env {e}: {name} term != {want_k.tolist()}")
     for e in np.flatnonzero(~result.done):
         at = f"{where} env {e}"
         if (after.visits[e] < before.visits[e]).any():

@@ -53,7 +53,9 @@ def test_same_seed_same_configs_and_fuzz() -> None:
     assert files and files <= {m.map_file for m in shipped_maps()}
     assert {c.comm_range for c in a} >= {None, 0}
     assert {c.coverage_map for c in a} == {0, 3, 5, 7}
-    assert any(c.extra_rewards == ("team_cover",) and c.extra_reward_coefs[0] > 0 for c in a)
+    terms = {t for c in a for t in c.extra_rewards}
+    assert terms == {"team_cover", "step_cost"}
+    assert any(len(c.extra_rewards) == 2 and min(c.extra_reward_coefs) > 0 for c in a)
     fa, fb = fuzz(configs=3, seed=5), fuzz(configs=3, seed=5)
     assert (fa.env_steps, fa.episodes_ended) == (fb.env_steps, fb.episodes_ended)
 
@@ -114,6 +116,16 @@ def test_checker_catches_wrong_visits_coverage_map_and_team_cover() -> None:
     result.reward_terms[0, 0, 4] = 1.0
     found = check_step(ranged, before, None, result, core.world, "x")  # type: ignore[arg-type]
     assert any("team_cover" in v for v in found)
+    # step_cost: -coef for every agent that acted
+    costly = ranged.replace(extra_rewards=("step_cost",), extra_reward_coefs=(0.5,))
+    core = planted_core(costly)
+    before = core.world.copy()
+    result = core.step(np.zeros((2, 2), dtype=np.int64) + 4)
+    assert np.allclose(result.reward_terms[..., 4], -0.5)
+    assert check_step(costly, before, None, result, core.world, "ok") == []  # type: ignore[arg-type]
+    result.reward_terms[1, 1, 4] = 0.0
+    found = check_step(costly, before, None, result, core.world, "x")  # type: ignore[arg-type]
+    assert any("env 1: step_cost" in v for v in found)
 
 
 def test_checker_catches_a_batched_env_that_differs(monkeypatch: pytest.MonkeyPatch) -> None:
