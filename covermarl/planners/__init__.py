@@ -5,7 +5,7 @@
 | `random` | `random.py` | the action mask only |
 | `greedy` | `greedy.py` | full map, visits, agent and dynamic-obstacle cells (centralized) |
 | `frontier` | `frontier.py` | cells sensed by any agent so far + shared visits (cooperative) |
-| `darp` | `darp.py` + `stc.py` | full static map and starts; DARP regions, STC paths |
+| `darp` | `darp.py`, `stc.py`, `team_paths.py` | full static map, starts; DARP + STC paths |
 
 Every planner keeps per-env state, resets it where `obs.first` is True, and only returns
 actions its mask allows. `make_planner(name, env_config, seed)` builds one by name.

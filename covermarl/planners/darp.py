@@ -28,7 +28,11 @@ cells, evened out by passing cells along chains of adjacent regions, `_balance_c
 every STC path visits each cell once; the plan with the shorter longest path is kept. Finally
 `hand_over_tails` gives the tail of the longest path to an agent that can finish it sooner,
 while that shortens the longest path (starts that box a region in, an uneven division).
-Everything is deterministic.
+Last, on maps of up to 2,000 free cells, `covermarl.planners.team_paths.improve_team_paths`
+improves all paths jointly, across region borders (a min-max local search: segments such as
+a room move between paths, tails are exchanged), which is what odd-sized rooms behind 1-cell
+doors and dead-end corridors need: a division of the cells alone cannot tell which room a
+path should end in. Everything is deterministic.
 
 **Execution**: each agent's target is the first cell of its path not covered yet. While that
 cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
@@ -66,6 +70,7 @@ from covermarl.planners._grid import (
     plan_moves,
 )
 from covermarl.planners.stc import Cell, stc_path
+from covermarl.planners.team_paths import improve_team_paths
 
 _NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
 _PATIENCE = 2  # steps an agent waits for a blocked path cell before deferring it
@@ -450,7 +455,10 @@ def hand_over_tails(
 
 class DarpPlanner(BatchPlanner):
     """DARP division + STC path per agent, computed when an episode starts (see the module
-    docstring). `regions(e)` and `paths(e)` expose the plan of env e."""
+    docstring). `regions(e)` and `paths(e)` expose the plan of env e (the division, and
+    the paths after tail hand-over and the joint search). iterations: DARP bias updates;
+    rebalance_rounds: path-aware rounds of `darp_plan`; team_moves: at most so many moves of
+    the joint path search (0: none)."""
 
     name = "darp"
 
@@ -460,14 +468,18 @@ class DarpPlanner(BatchPlanner):
         seed: int = 0,
         iterations: int = 100,
         rebalance_rounds: int = 3,
+        team_moves: int = 300,
     ) -> None:
         super().__init__(env_config, seed)
         if iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {iterations}")
         if rebalance_rounds < 0:
             raise ValueError(f"rebalance_rounds must be >= 0, got {rebalance_rounds}")
+        if team_moves < 0:
+            raise ValueError(f"team_moves must be >= 0, got {team_moves}")
         self.iterations = int(iterations)
         self.rebalance_rounds = int(rebalance_rounds)
+        self.team_moves = int(team_moves)
         self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
@@ -495,6 +507,8 @@ class DarpPlanner(BatchPlanner):
         static, starts = world.static[e], world.agent_pos[e]
         regions, paths = darp_plan(static, starts, self.iterations, self.rebalance_rounds)
         paths = hand_over_tails(static, paths)
+        if self.team_moves:
+            paths = improve_team_paths(static, paths, max_moves=self.team_moves)
         w = static.shape[1]
         self._regions[e] = regions
         self._paths[e] = paths

@@ -1,0 +1,377 @@
+"""Joint improvement of the agents' coverage paths: a min-max multi-agent path local search.
+
+DARP divides the map region by region and STC covers each region on its own, so on maps of
+odd-sized rooms behind 1-cell doors the paths pay for regions that cut rooms, dead-end rooms
+in the middle of a path, and regions of unequal cost. This pass works on all the paths at
+once, across region borders.
+
+**Orders**: each agent's path becomes its *order*, the free cells it covers first (start
+first; a cell on several paths goes to the path that reaches it soonest). Walking an order
+costs the sum of the BFS distances (on the static map) between consecutive cells; that is
+the path length once consecutive cells are joined by shortest paths (`improve_team_paths`
+returns paths of 4-neighbour steps again).
+
+**Moves**, with candidates from neighbour lists (cells within `radius` BFS steps of a cell, so
+each evaluation is O(N * candidates), not O(N^2)):
+
+- 2-opt inside a path (reverse a stretch, or the whole tail, of an order);
+- Or-opt: move a segment of 1..`seg_max` cells (`seg_max` ~ a room), either way round, to
+  another place in the same or another order: beside a cell near the segment's ends, or at
+  the end of any order;
+- tail exchange (2-opt*): two orders swap their tails, or one hands its tail (either way
+  round) to the end of another.
+
+Every step applies the move that lowers the sum of squared order costs most (the makespan
+is the longest order; squares make shortening a long order worth more than a short one, so
+load flows from long orders to short ones), until no move improves or after `max_moves`.
+The plan whose longest order is shortest among those seen is returned, so the result is
+never longer than the input. Deterministic (ties: the lowest position, then the first
+candidate).
+
+Memory: the all-pairs distances of the N free cells, N^2 int32 (16 MB at 2,000 cells);
+maps above `max_cells` free cells are returned unchanged.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.sparse import csgraph
+
+from covermarl.planners._distances import grid_graph
+
+Cell = tuple[int, int]
+
+
+def free_cell_distances(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices (N,) of the free cells of `free` (H,W) bool and their all-pairs BFS
+    distances (N,N) int32 (cells in different components: a large value, 1 << 20)."""
+    cells = np.flatnonzero(free.ravel())
+    g = grid_graph(free)[cells][:, cells]
+    d = csgraph.shortest_path(g, method="D", directed=False, unweighted=True)
+    return cells, np.where(np.isinf(d), 1 << 20, d).astype(np.int32)
+
+
+def neighbour_lists(d: np.ndarray, radius: int = 1) -> np.ndarray:
+    """(N,m) int64: the cells within `radius` steps of each cell by the distances d (N,N)
+    (not the cell itself), in increasing index order, padded with -1."""
+    near = (d <= radius) & (d > 0)
+    n = len(d)
+    out = np.full((n, max(int(near.sum(1).max(initial=0)), 1)), -1, dtype=np.int64)
+    rows, cols = np.nonzero(near)  # row-major: grouped by row, columns ascending
+    first = np.searchsorted(rows, np.arange(n))
+    out[rows, np.arange(rows.size) - first[rows]] = cols
+    return out
+
+
+class _Orders:
+    """k orders (local cell ids) and the position tables every move evaluation reads."""
+
+    def __init__(self, orders: list[np.ndarray], d: np.ndarray) -> None:
+        self.orders = [np.asarray(o, dtype=np.int64) for o in orders]
+        self.d = d
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Rebuild the tables after a move. Positions g index the concatenated orders."""
+        k = len(self.orders)
+        self.lens = np.array([len(o) for o in self.orders], dtype=np.int64)
+        self.cat = np.concatenate(self.orders)
+        n = self.cat.size
+        self.off = np.r_[0, np.cumsum(self.lens)[:-1]].astype(np.int64)
+        self.pid = np.repeat(np.arange(k), self.lens)  # order of each position
+        self.idx = np.arange(n) - self.off[self.pid]  # index inside its order
+        self.ends = self.off + self.lens - 1  # last position of each order
+        self.has_next = self.idx < self.lens[self.pid] - 1
+        self.gpos = np.empty(n, dtype=np.int64)
+        self.gpos[self.cat] = np.arange(n)  # position of each cell
+        edge = np.zeros(n, dtype=np.int64)  # steps from position g to g + 1 (0 at an end)
+        edge[:-1] = self.d[self.cat[:-1], self.cat[1:]]
+        edge[~self.has_next] = 0
+        self.edge = edge
+        run = np.cumsum(edge) - edge
+        self.cum = run - run[self.off[self.pid]]  # steps from the order's start to g
+        self.cost = np.add.reduceat(edge, self.off) if n else np.zeros(k, dtype=np.int64)
+        self.nxt = np.minimum(np.arange(n) + 1, n - 1)
+
+
+_Move = tuple[str, int, int, int, bool]  # (kind, a, b, c, reversed)
+
+
+class _Best:
+    """The best move seen during one evaluation (lowest change of sum of squares < 0)."""
+
+    def __init__(self) -> None:
+        self.gain = 0
+        self.move: _Move | None = None
+
+    def offer(self, delta: np.ndarray, describe: Callable[[int], _Move]) -> None:
+        if delta.size == 0:
+            return
+        at = int(np.argmin(delta))
+        if delta.flat[at] < self.gain:
+            self.gain = int(delta.flat[at])
+            self.move = describe(at)
+
+
+def _square_delta(
+    cost: np.ndarray, s: np.ndarray, new_s: np.ndarray, q: np.ndarray, new_q: np.ndarray
+) -> np.ndarray:
+    """Change of sum(cost^2) when order s costs new_s and order q new_q (q == s: one)."""
+    ds = new_s * new_s - cost[s] * cost[s]
+    return ds + np.where(s == q, 0, new_q * new_q - cost[q] * cost[q])
+
+
+_NONE = np.iinfo(np.int64).max
+
+
+def _best_move(st: _Orders, nb: np.ndarray, seg_max: int, source: int) -> tuple[int, _Move | None]:
+    """The improving move of largest gain among the moves that take cells out of (or cut)
+    order `source` (module docstring) and its change of the sum of squared order costs
+    (0 and None when none improves)."""
+    d, cat, pid, edge, cum, cost, gpos, nxt = (
+        st.d, st.cat, st.pid, st.edge, st.cum, st.cost, st.gpos, st.nxt,
+    )  # fmt: skip
+    k = cost.size
+    has_next = st.has_next
+    best = _Best()
+    mine = np.arange(st.off[source], st.ends[source] + 1)  # positions of the source order
+
+    # 2-opt inside an order: reverse positions lo+1..hi (a_lo near a_hi, or a_lo+1 near a_hi+1)
+    g = mine[has_next[mine]]
+    for cand, shift in ((nb[cat[g]], 0), (nb[cat[g + 1]], -1)):
+        j = np.where(cand >= 0, gpos[np.maximum(cand, 0)] + shift, -1)
+        lo, hi = np.minimum(g[:, None], j), np.maximum(g[:, None], j)
+        ok = (cand >= 0) & (lo >= 0) & (hi > lo + 1) & (pid[np.maximum(lo, 0)] == pid[hi])
+        lo, hi = np.where(ok, lo, 0), np.where(ok, hi, 0)
+        change = (
+            d[cat[lo], cat[hi]]
+            + np.where(has_next[hi], d[cat[lo + 1], cat[nxt[hi]]] - edge[hi], 0)
+            - edge[lo]
+        )
+        s = pid[lo]
+        delta = np.where(ok, _square_delta(cost, s, cost[s] + change, s, cost[s]), _NONE)
+
+        def reversal(a: int, lo: np.ndarray = lo, hi: np.ndarray = hi) -> _Move:
+            return ("rev", int(lo.flat[a]), int(hi.flat[a]), 0, False)
+
+        best.offer(delta, reversal)
+    # ... and the whole tail after g
+    end = st.ends[pid[g]]
+    s = pid[g]
+    new = cost[s] + d[cat[g], cat[end]] - edge[g]
+    delta = np.where(end > g + 1, _square_delta(cost, s, new, s, new), _NONE)
+    best.offer(delta, lambda a: ("rev", int(g[a]), int(end[a]), 0, False))
+
+    # Or-opt: the segment at positions g..e (never an order's start) goes after position j;
+    # all segment lengths at once (few large array operations, not many small ones)
+    lengths = np.arange(1, seg_max + 1)
+    gs = np.repeat(mine[1:], seg_max)
+    e = gs + np.tile(lengths - 1, max(mine.size - 1, 0))
+    keep = e <= st.ends[source]
+    gs, e = gs[keep], e[keep]
+    if gs.size:
+        s = np.full((gs.size, 1), source)
+        removed = (-edge[gs - 1] - edge[e] + np.where(has_next[e], d[cat[gs - 1], cat[nxt[e]]], 0))[
+            :, None
+        ]
+        inner = (cum[e] - cum[gs])[:, None]  # the segment's own steps move with it
+        near_first, near_last = nb[cat[gs]], nb[cat[e]]
+        at_first = gpos[np.maximum(near_first, 0)]
+        at_last = gpos[np.maximum(near_last, 0)]
+        ends = np.broadcast_to(st.ends[None, :], (gs.size, k))
+        for rev in (False, True):
+            # the segment enters beside a cell near its entry end and leaves beside one near
+            # its exit end: insert after that cell, or before it; or at an order's end
+            entry, exit_ = (e, gs) if rev else (gs, e)
+            at_entry, at_exit = (at_last, at_first) if rev else (at_first, at_last)
+            ok_entry, ok_exit = (near_last, near_first) if rev else (near_first, near_last)
+            j = np.concatenate(
+                [
+                    np.where(ok_entry >= 0, at_entry, -1),
+                    np.where(ok_exit >= 0, at_exit - 1, -1),
+                    ends,
+                ],
+                axis=1,
+            )
+            ok = (j >= 0) & ((j < gs[:, None] - 1) | (j > e[:, None]))
+            j = np.where(ok, j, 0)
+            q = pid[j]
+            same = q == source
+            after_j = np.where(has_next[j], cat[nxt[j]], -1)
+            add = d[cat[j], cat[entry][:, None]] + np.where(
+                after_j >= 0, d[cat[exit_][:, None], np.maximum(after_j, 0)] - edge[j], 0
+            )
+            new_s = cost[source] + removed + np.where(same, add, -inner)
+            new_q = np.where(same, new_s, cost[q] + add + inner)
+            delta = np.where(ok, _square_delta(cost, s, new_s, q, new_q), _NONE)
+
+            def relocation(a: int, j: np.ndarray = j, rev: bool = rev) -> _Move:
+                row = a // j.shape[1]
+                return ("or", int(gs[row]), int(e[row] - gs[row] + 1), int(j.flat[a]), rev)
+
+            best.offer(delta, relocation)
+
+    # tail exchange: orders s (cut after i) and q (cut after j) swap their tails
+    i = mine
+    c1, c2 = nb[cat[i]], nb[cat[nxt[i]]]
+    p1 = gpos[np.maximum(c1, 0)]
+    j = np.concatenate(
+        [
+            np.where((c1 >= 0) & (st.idx[p1] >= 1), p1 - 1, -1),  # a_j+1 near a_i
+            np.where((c2 >= 0) & has_next[i][:, None], gpos[np.maximum(c2, 0)], -1),  # a_j ~ a_i+1
+            np.broadcast_to(st.ends[None, :], (i.size, k)),  # q's end: s's tail goes there
+        ],
+        axis=1,
+    )
+    jj = np.maximum(j, 0)
+    s, q = pid[i][:, None], pid[jj]
+    ok = (j >= 0) & (q != s)
+    ii = i[:, None]
+    new_s = cum[ii] + np.where(has_next[jj], d[cat[ii], cat[nxt[jj]]] + cost[q] - cum[nxt[jj]], 0)
+    new_q = cum[jj] + np.where(has_next[ii], d[cat[jj], cat[nxt[ii]]] + cost[s] - cum[nxt[ii]], 0)
+    delta = np.where(ok, _square_delta(cost, s, new_s, q, new_q), _NONE)
+    width = j.shape[1]
+    best.offer(delta, lambda a: ("swap", int(i[a // width]), int(j.flat[a]), 0, False))
+    # ... or s's tail, reversed, appended to q's end
+    s, qs = pid[g][:, None], np.arange(k)[None, :]
+    tail = cost[s] - cum[g + 1][:, None]
+    new_q = cost[qs] + d[cat[st.ends[qs]], cat[st.ends[s]]] + tail
+    new_s = np.broadcast_to(cum[g][:, None], new_q.shape)
+    delta = np.where(qs != s, _square_delta(cost, s, new_s, qs, new_q), _NONE)
+    best.offer(delta, lambda a: ("give", int(g[a // k]), int(a % k), 0, True))
+    return best.gain, best.move
+
+
+def _apply(st: _Orders, move: _Move) -> tuple[int, int]:
+    """Carry out `move` (from `_best_move`) on the orders and refresh the tables; returns
+    the two orders it changed (the same one twice for a move inside an order)."""
+    kind, a, b, c, rev = move
+    o, pid, idx = st.orders, st.pid, st.idx
+    s = q = int(pid[a])
+    if kind == "rev":  # positions a+1..b of one order
+        x, y = idx[a], idx[b]
+        o[s][x + 1 : y + 1] = o[s][x + 1 : y + 1][::-1].copy()
+    elif kind == "or":  # segment at a of length b goes after position c
+        q, x = int(pid[c]), idx[a]
+        seg = o[s][x : x + b].copy()
+        after = st.cat[c]
+        o[s] = np.concatenate([o[s][:x], o[s][x + b :]])
+        at = int(np.flatnonzero(o[q] == after)[0]) + 1
+        o[q] = np.concatenate([o[q][:at], seg[::-1] if rev else seg, o[q][at:]])
+    elif kind == "swap":  # tails after positions a and b
+        q, x, y = int(pid[b]), idx[a], idx[b]
+        ts, tq = o[s][x + 1 :].copy(), o[q][y + 1 :].copy()
+        o[s] = np.concatenate([o[s][: x + 1], tq])
+        o[q] = np.concatenate([o[q][: y + 1], ts])
+    else:  # "give": the tail after position a, reversed, to the end of order b
+        q, x = b, idx[a]
+        tail = o[s][x + 1 :][::-1].copy()
+        o[s] = o[s][: x + 1].copy()
+        o[q] = np.concatenate([o[q], tail])
+    st.refresh()
+    return s, q
+
+
+def improve_orders(
+    orders: list[np.ndarray],
+    d: np.ndarray,
+    max_moves: int = 300,
+    seg_max: int = 20,
+    radius: int = 1,
+) -> list[np.ndarray]:
+    """The local search of the module docstring on k `orders` (lists of cell ids into the
+    distances d (N,N), together a partition of range(N), start cells first). Returns the
+    orders of the shortest longest walk seen (the input when nothing beats it)."""
+    st = _Orders(orders, d)
+    nb = neighbour_lists(d, radius)
+    best_cost, best = int(st.cost.max()), [o.copy() for o in st.orders]
+    # sweeps: each order to look at in turn (costliest first) makes its best move; an order
+    # is looked at again once a move touched it; with none left, one sweep over all orders
+    # finds what moves elsewhere opened up, and the search ends when that finds nothing
+    dirty = np.ones(len(orders), dtype=bool)
+    moves, full = 0, True
+    while moves < max_moves:
+        if not dirty.any():
+            if full:
+                break
+            dirty[:], full = True, True
+            continue
+        for s in np.argsort(-st.cost, kind="stable").tolist():
+            if not dirty[s] or moves >= max_moves:
+                continue
+            dirty[s] = False
+            _, move = _best_move(st, nb, seg_max, s)
+            if move is None:
+                continue
+            dirty[list(_apply(st, move))], full, moves = True, False, moves + 1
+            if st.cost.max() < best_cost:
+                best_cost, best = int(st.cost.max()), [o.copy() for o in st.orders]
+    return best
+
+
+def improve_team_paths(
+    static: np.ndarray,
+    paths: list[list[Cell]],
+    max_moves: int = 300,
+    seg_max: int = 20,
+    radius: int = 1,
+    max_cells: int = 2000,
+) -> list[list[Cell]]:
+    """Coverage `paths` (one per agent, 4-neighbour steps, together every free cell of
+    `static` (H,W)) improved jointly (module docstring). Each returned path starts where
+    its input path does and walks 4-neighbour steps; together they cover every cell the
+    input covered; the longest is never longer than the input's. Maps of more than
+    `max_cells` free cells are returned as they are (the N^2 distance table)."""
+    static = np.asarray(static, dtype=bool)
+    free = ~static
+    if int(free.sum()) > max_cells or len(paths) < 1:
+        return [list(p) for p in paths]
+    w = static.shape[1]
+    cells, d = free_cell_distances(free)
+    local = np.full(static.size, -1, dtype=np.int64)
+    local[cells] = np.arange(cells.size)
+    # each cell goes to the path that reaches it soonest (ties: the lower agent)
+    first = np.full(cells.size, np.iinfo(np.int64).max)
+    owner = np.full(cells.size, -1, dtype=np.int64)
+    flat_paths = []
+    for a, path in enumerate(paths):
+        ids = local[[r * w + c for r, c in path]]
+        if (ids < 0).any():
+            raise ValueError(f"path {a} steps on a static obstacle")
+        uniq, at = np.unique(ids, return_index=True)
+        sooner = at < first[uniq]
+        first[uniq[sooner]], owner[uniq[sooner]] = at[sooner], a
+        flat_paths.append(ids)
+    if (owner < 0).any():
+        return [list(p) for p in paths]  # not a coverage plan: nothing to improve
+    orders = []
+    for a, ids in enumerate(flat_paths):
+        uniq, at = np.unique(ids, return_index=True)
+        mine = owner[uniq] == a
+        orders.append(ids[np.sort(at[mine])])
+    before = max(len(p) - 1 for p in paths)
+    better = improve_orders(orders, d, max_moves, seg_max, radius)
+    out = [_walk(o, d, cells, w) for o in better]
+    if max(len(p) - 1 for p in out) >= before:
+        return [list(p) for p in paths]
+    return out
+
+
+def _walk(order: np.ndarray, d: np.ndarray, cells: np.ndarray, width: int) -> list[Cell]:
+    """The cells of `order` (local ids) joined by shortest paths: 4-neighbour steps."""
+    index = {int(c): i for i, c in enumerate(cells)}
+    out = [int(order[0])]
+    for v in order[1:].tolist():
+        u = out[-1]
+        while d[u, v] > 1:
+            r, c = divmod(int(cells[u]), width)
+            for nr, nc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                x = index.get(nr * width + nc, -1) if nc >= 0 and nc < width else -1
+                if x >= 0 and d[x, v] == d[u, v] - 1:
+                    u = x
+                    break
+            out.append(u)
+        out.append(v)
+    return [divmod(int(cells[x]), width) for x in out]

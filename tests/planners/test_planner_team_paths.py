@@ -1,0 +1,131 @@
+"""The joint path search of DARP (`covermarl.planners.team_paths`): every move changes the
+costs as predicted and keeps a partition with fixed starts; improved paths stay valid, are
+never longer and are deterministic; DARP covers room and corridor maps within stated
+factors of the makespan lower bound."""
+
+import itertools
+
+import numpy as np
+from planner_helpers import lower_bound, rollout
+from scipy import ndimage
+
+from covermarl.env import CoverageCore, EnvConfig
+from covermarl.env.maps import grid_to_layout
+from covermarl.planners import DarpPlanner, darp_plan
+from covermarl.planners import team_paths as tp
+from covermarl.planners.darp import hand_over_tails
+from covermarl.planners.maps import room_layout
+
+
+def _connected_free(rng: np.random.Generator) -> np.ndarray:
+    free = rng.random((int(rng.integers(2, 9)), int(rng.integers(2, 9)))) > 0.2
+    labels, count = ndimage.label(free)
+    if count == 0:
+        free[0, 0] = True
+        return free
+    return labels == (np.argmax(np.bincount(labels.ravel())[1:]) + 1)
+
+
+def test_every_move_changes_the_costs_as_predicted() -> None:
+    rng = np.random.default_rng(0)
+    moves = 0
+    for _ in range(60):
+        free = _connected_free(rng)
+        _, d = tp.free_cell_distances(free)
+        n = len(d)
+        k = int(rng.integers(1, min(4, n) + 1))
+        cuts = np.sort(rng.choice(np.arange(1, n), k - 1, replace=False)) if k > 1 else []
+        st = tp._Orders(np.split(rng.permutation(n), cuts), d)
+        nb = tp.neighbour_lists(d, int(rng.integers(1, 3)))
+        starts = [int(o[0]) for o in st.orders]
+        for it in range(200):
+            before = int((st.cost**2).sum())
+            gain, move = tp._best_move(st, nb, 4, it % k)
+            if move is None:
+                continue
+            tp._apply(st, move)
+            moves += 1
+            cost = np.array([int(d[o[:-1], o[1:]].sum()) for o in st.orders])
+            assert np.array_equal(cost, st.cost), move  # the tables follow the orders
+            assert int((cost**2).sum()) - before == gain < 0, move
+            assert sorted(np.concatenate(st.orders).tolist()) == list(range(n))
+            assert [int(o[0]) for o in st.orders] == starts
+    assert moves > 500  # the check saw every kind of move many times
+
+
+def test_neighbour_lists() -> None:
+    free = np.ones((2, 3), dtype=bool)
+    _, d = tp.free_cell_distances(free)
+    nb = tp.neighbour_lists(d, 1)
+    assert nb[0].tolist() == [1, 3, -1]  # corner (0,0): right and below
+    assert sorted(nb[4][nb[4] >= 0].tolist()) == [1, 3, 5]
+
+
+def _random_plans(n: int, seed: int) -> list[tuple[np.ndarray, list]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        h, w = (int(x) for x in rng.integers(4, 13, size=2))
+        k = int(rng.integers(1, 6))
+        cfg = EnvConfig(height=h, width=w, n_static_obstacles=h * w // 8, n_agents=k)
+        core = CoverageCore(cfg, 1)
+        core.reset(2000 + i)
+        static, starts = core.world.static[0].copy(), core.world.agent_pos[0].copy()
+        out.append((static, hand_over_tails(static, darp_plan(static, starts)[1])))
+    return out
+
+
+def test_improved_paths_are_valid_never_longer_and_deterministic() -> None:
+    shorter = 0
+    for static, paths in _random_plans(15, seed=4):
+        out = tp.improve_team_paths(static, paths)
+        assert out == tp.improve_team_paths(static, paths)
+        assert max(len(p) for p in out) <= max(len(p) for p in paths)
+        shorter += max(len(p) for p in out) < max(len(p) for p in paths)
+        assert {c for p in out for c in p} == {(int(r), int(c)) for r, c in np.argwhere(~static)}
+        for before, path in zip(paths, out, strict=True):
+            assert path[0] == before[0]
+            for (r0, c0), (r1, c1) in itertools.pairwise(path):
+                assert abs(r0 - r1) + abs(c0 - c1) == 1
+    assert shorter >= 3  # it does shorten plans (not only leave them alone)
+    static, paths = _random_plans(1, seed=4)[0]
+    assert tp.improve_team_paths(static, paths, max_cells=3) == paths  # too large: as is
+
+
+def _comb() -> tuple[str, ...]:
+    """A 1-cell corridor (row 1) with seven 1-cell dead-end corridors of 5 cells below."""
+    grid = np.ones((8, 13), dtype=bool)
+    grid[1, :] = False
+    grid[2:7, ::2] = False
+    return grid_to_layout(grid)
+
+
+def _darp_ratios(layouts: list[tuple[str, ...]], k: int, seeds: list[int]) -> np.ndarray:
+    ratios = []
+    for layout, seed in zip(layouts, seeds, strict=True):
+        cfg = EnvConfig(layout=layout, n_agents=k, n_static_obstacles=0, max_steps=300, window=5)
+        core = CoverageCore(cfg, 1)
+        core.reset([seed])
+        bound = lower_bound(core.world.free_cells.copy(), k)[0]
+        runs = [rollout(DarpPlanner(cfg), cfg, [seed], steps=250) for _ in range(2)]
+        assert runs[0].steps_to_full[0] > 0, "not fully covered"
+        assert runs[0].steps_to_full[0] == runs[1].steps_to_full[0]  # deterministic
+        assert runs[0].collisions == 0 and runs[0].masked_actions == 0
+        ratios.append(runs[0].steps_to_full[0] / bound)
+    return np.array(ratios)
+
+
+def test_darp_on_room_maps_with_one_cell_doors() -> None:
+    # 16 x 16 floors of 4 x 4 rooms of 3 x 3 cells behind 1-cell walls and doors, 4 agents;
+    # measured 1.22-1.30 x the bound (1.22-1.48 x without the joint path search)
+    ratios = _darp_ratios([room_layout(rooms=4, room=3, seed=s) for s in range(4)], 4,
+                          [1, 3, 5, 7])  # fmt: skip
+    assert ratios.max() <= 1.35, ratios
+
+
+def test_darp_on_one_cell_corridors() -> None:
+    # dead-end corridors force walking back, which the simple bound ignores (each of the
+    # 7 dead ends but the 3 where a path may end is walked twice: about 1.4 x at least);
+    # measured 1.6-2.2 x the bound
+    ratios = _darp_ratios([_comb()] * 4, 3, [1, 3, 5, 7])
+    assert ratios.max() <= 2.25, ratios
