@@ -12,8 +12,9 @@ Maps (no downloads, built in code):
 Each planner plays `--episodes` episodes on a 1-env core (odd env seeds, as evaluation
 uses; `covermarl evaluate` gives the full report) and the command prints, per map and
 planner, the wall-clock seconds per episode (planning and env steps together), coverage,
-steps to 100% and the makespan / lower-bound ratio. A benchmark, not a test: figures
-depend on the machine, which the output names.
+steps to 100%, the makespan / lower-bound ratio and the process's peak resident memory so
+far (`resource.getrusage`, MB: run one map and planner per command for that planner's own
+peak). A benchmark, not a test: figures depend on the machine, which the output names.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import argparse
 import json
 import os
 import platform
+import resource
+import sys
 import time
 from typing import Any
 
@@ -80,6 +83,13 @@ def play(planner: str, cfg: EnvConfig, env_seed: int, seed: int) -> dict[str, An
     }
 
 
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, MB (ru_maxrss: KiB on Linux, bytes on
+    macOS)."""
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
+
+
 def bench_map(name: str, planners: list[str], episodes: int, seed: int) -> list[dict[str, Any]]:
     """One row per planner: seconds per episode and coverage figures on map `name`
     (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed)."""
@@ -101,6 +111,7 @@ def bench_map(name: str, planners: list[str], episodes: int, seed: int) -> list[
                 "lower_bound_steps": float(np.mean([e["lower_bound_steps"] for e in eps])),
                 "makespan_ratio": float(np.mean(ratios)) if ratios else None,
                 "censored": len(eps) - len(done),
+                "peak_rss_mb": peak_rss_mb(),
             }
         )
     return rows
@@ -136,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"machine": machine, "rows": rows}, indent=1))
         return 0
     print(f"machine: {machine}")
-    head = ("map", "planner", "s/episode", "coverage %", "steps to 100%", "bound", "ratio")
+    head = ("map", "planner", "s/episode", "coverage %", "steps to 100%", "bound", "ratio",
+            "peak RSS MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
     for r in rows:
         s100 = "-" if r["steps_to_100"] is None else f"{r['steps_to_100']:.1f}"
@@ -144,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
         cells = (
             r["map"], r["planner"], f"{r['seconds_per_episode']:.2f}",
             f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio,
+            f"{r['peak_rss_mb']:.0f}",
         )  # fmt: skip
         print("  ".join(f"{c:>13}" for c in cells))
     return 0
