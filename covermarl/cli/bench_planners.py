@@ -59,16 +59,20 @@ def map_config(name: str, episode: int = 0) -> EnvConfig:
     return cfg.replace(max_steps=4 * cfg.free_cell_count() // k)
 
 
-def play(planner: str, cfg: EnvConfig, env_seed: int, seed: int) -> dict[str, Any]:
+def play(
+    planner: str, cfg: EnvConfig, env_seed: int, seed: int, max_steps: int | None = None
+) -> dict[str, Any]:
     """One episode of `planner` on a 1-env core reset with `env_seed`: seconds (planning and
-    env steps), final coverage %, steps to 100% (None if never) and the lower bound."""
+    env steps), final coverage %, steps to 100% (None if never) and the lower bound; with
+    `max_steps`, at most so many steps (a shorter, comparable timing on large maps)."""
     core = CoverageCore(cfg, 1, autoreset=False)
     policy = make_planner(planner, cfg, seed=seed)
     t0 = time.perf_counter()
     obs = core.reset([env_seed])
     w = core.world
     full = 0 if w.covered[0] == w.free_cells[0] else None
-    for t in range(cfg.max_steps):
+    horizon = cfg.max_steps if max_steps is None else min(cfg.max_steps, max_steps)
+    for t in range(horizon):
         if w.done.all():
             break
         obs = core.step(policy.act(obs, w)).obs
@@ -90,13 +94,19 @@ def peak_rss_mb() -> float:
     return peak / (1 << 20) if sys.platform == "darwin" else peak / 1024
 
 
-def bench_map(name: str, planners: list[str], episodes: int, seed: int) -> list[dict[str, Any]]:
+def bench_map(
+    name: str, planners: list[str], episodes: int, seed: int, max_steps: int | None = None
+) -> list[dict[str, Any]]:
     """One row per planner: seconds per episode and coverage figures on map `name`
-    (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed)."""
+    (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed;
+    episodes cut at `max_steps` when given)."""
     rows = []
     env_seeds = eval_seeds(seed, episodes)
     for planner in planners:
-        eps = [play(planner, map_config(name, i), env_seeds[i], seed) for i in range(episodes)]
+        eps = [
+            play(planner, map_config(name, i), env_seeds[i], seed, max_steps)
+            for i in range(episodes)
+        ]
         done = [e for e in eps if e["steps_to_100"] is not None]
         ratios = [e["steps_to_100"] / max(e["lower_bound_steps"], 1) for e in done]
         rows.append(
@@ -124,6 +134,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planners", default="greedy,frontier,darp", help=f"of {names}")
     parser.add_argument("--episodes", type=int, default=1, help="episodes per map and planner")
     parser.add_argument("--seed", type=int, default=0, help="evaluation base seed")
+    parser.add_argument(
+        "--max-steps", type=int, default=None, help="cut each episode after so many steps"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -139,9 +152,11 @@ def run(args: argparse.Namespace) -> int:
             raise SystemExit(f"covermarl bench planners: unknown planner {p!r}: {PLANNERS}")
     if args.episodes < 1:
         raise SystemExit("covermarl bench planners: --episodes must be >= 1")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise SystemExit("covermarl bench planners: --max-steps must be >= 1")
     rows = []
     for m in maps:
-        rows += bench_map(m, planners, args.episodes, args.seed)
+        rows += bench_map(m, planners, args.episodes, args.seed, args.max_steps)
     machine = f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs".strip()
     if args.json:
         print(json.dumps({"machine": machine, "rows": rows}, indent=1))

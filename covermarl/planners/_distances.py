@@ -24,6 +24,8 @@ from covermarl.env.types import ACTION_DELTAS
 UNREACHABLE = 1 << 20
 """Distance of cells that cannot be reached (large, so sums stay exact in int32/int64)."""
 
+_NO_ROW16 = np.iinfo(np.uint16).max  # "no path" in a cached uint16 row
+
 MOVES = tuple(range(4))
 """The four move actions (Up, Down, Left, Right); NoOp is `NOOP`."""
 
@@ -112,23 +114,35 @@ class Distances:
     BFS from a cell (`scipy.sparse.csgraph.dijkstra`, unit weights), optionally bounded by a
     `limit` (cells farther than it read `UNREACHABLE`, like unreachable ones), so near
     targets cost a small ball instead of the whole map. At most `max_rows` rows are kept
-    (least recently used dropped first); `set_map` clears them when the map changes.
+    (least recently used dropped first), and at most `max_bytes` of them: a cached row keeps
+    only the bounding box of its finite entries, as uint16 (a ball of radius r: (2r + 1)^2
+    cells, 2 bytes each; a whole-map row 2 N bytes), and is expanded to (N,) int32 when
+    read; `set_map` clears them when the map changes.
     Maps of at most `dense_cells` cells get the all-pairs table at once instead (as
     before on the paper's 10x10 and 20x20 maps; 640 kB at 400 cells) and every row is
     exact (`dense`).
     Distances are symmetric: row(a)[b] == row(b)[a].
     """
 
-    def __init__(self, max_rows: int = 256, dense_cells: int = 400) -> None:
+    def __init__(
+        self, max_rows: int = 256, dense_cells: int = 400, max_bytes: int = 32 << 20
+    ) -> None:
         if max_rows < 1:
             raise ValueError(f"max_rows must be >= 1, got {max_rows}")
+        if max_bytes < 1:
+            raise ValueError(f"max_bytes must be >= 1, got {max_bytes}")
         self.max_rows = int(max_rows)
+        self.max_bytes = int(max_bytes)
         self.dense_cells = int(dense_cells)
+        self._bytes = 0
         self._dense: np.ndarray | None = None
         self._passable: np.ndarray | None = None
         self._graph: sparse.csr_matrix | None = None
         self._labels: np.ndarray | None = None
-        self._rows: OrderedDict[int, tuple[float, np.ndarray]] = OrderedDict()
+        # cell -> (limit, box (r0, r1, c0, c1), uint16 distances on the box, 65535 = none)
+        self._rows: OrderedDict[int, tuple[float, tuple[int, int, int, int], np.ndarray]] = (
+            OrderedDict()
+        )
 
     def set_map(self, passable: np.ndarray) -> None:
         """Use `passable` (H,W) bool from now on; cached rows are kept only if it is the
@@ -140,6 +154,7 @@ class Distances:
         self._graph = (g + g.T).tocsr()  # directed search on a symmetric graph is faster
         self._labels = None
         self._rows.clear()
+        self._bytes = 0
         self._dense = None
         if passable.size <= self.dense_cells:
             self._dense = all_pairs_distances(self._passable)
@@ -174,7 +189,7 @@ class Distances:
         hit = self._rows.get(cell)
         if hit is not None and hit[0] >= limit:
             self._rows.move_to_end(cell)
-            return hit[1]
+            return self._expand(hit[1], hit[2])
         passable = self.passable
         if limit >= passable.size:
             limit = math.inf
@@ -189,12 +204,64 @@ class Distances:
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
             )
             out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+        self._store(cell, limit, out)
         out.flags.writeable = False
-        self._rows[cell] = (limit, out)
-        self._rows.move_to_end(cell)
-        while len(self._rows) > self.max_rows:
-            self._rows.popitem(last=False)
         return out
+
+    def _store(self, cell: int, limit: float, out: np.ndarray) -> None:
+        """Cache row `out` (N,) of `cell` as the uint16 box of its finite entries (rows with
+        a distance of 65535 or more are not cached), within max_rows and max_bytes."""
+        old = self._rows.pop(cell, None)
+        if old is not None:
+            self._bytes -= old[2].nbytes
+        h, w = self.passable.shape
+        grid = out.reshape(h, w)
+        finite = grid < UNREACHABLE
+        rows, cols = np.flatnonzero(finite.any(1)), np.flatnonzero(finite.any(0))
+        if not rows.size or int(out[out < UNREACHABLE].max()) >= _NO_ROW16:
+            return
+        box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+        sub = grid[box[0] : box[1], box[2] : box[3]]
+        packed = np.where(sub < UNREACHABLE, sub, _NO_ROW16).astype(np.uint16)
+        self._rows[cell] = (limit, box, packed)
+        self._bytes += packed.nbytes
+        while len(self._rows) > self.max_rows or (self._bytes > self.max_bytes and self._rows):
+            _, (_, _, dropped) = self._rows.popitem(last=False)
+            self._bytes -= dropped.nbytes
+
+    def _expand(self, box: tuple[int, int, int, int], packed: np.ndarray) -> np.ndarray:
+        """(N,) int32 read-only row from its cached box (`UNREACHABLE` outside)."""
+        h, w = self.passable.shape
+        grid = np.full((h, w), UNREACHABLE, dtype=np.int32)
+        r0, r1, c0, c1 = box
+        grid[r0:r1, c0:c1] = np.where(packed == _NO_ROW16, UNREACHABLE, packed.astype(np.int32))
+        out = grid.ravel()
+        out.flags.writeable = False
+        return out
+
+    def lookup(self, cell: int, at: np.ndarray) -> np.ndarray:
+        """Exact distances (len(at),) int32 from `cell` to the flat cells `at`, read from the
+        cached box without expanding the whole row (the row is computed first if needed)."""
+        cell = int(cell)
+        at = np.asarray(at, dtype=np.int64)
+        if self._dense is not None:
+            return self._dense[cell][at]
+        hit = self._rows.get(cell)
+        if hit is None or hit[0] < math.inf:
+            return self.row(cell)[at]
+        self._rows.move_to_end(cell)
+        (r0, r1, c0, c1), packed = hit[1], hit[2]
+        r, c = np.divmod(at, self.passable.shape[1])
+        inside = (r >= r0) & (r < r1) & (c >= c0) & (c < c1)
+        out = np.full(at.shape, UNREACHABLE, dtype=np.int32)
+        got = packed[r[inside] - r0, c[inside] - c0].astype(np.int32)
+        out[inside] = np.where(got == _NO_ROW16, UNREACHABLE, got)
+        return out
+
+    @property
+    def cached_bytes(self) -> int:
+        """Bytes of distance rows held in the cache now (not counting the dense table)."""
+        return self._bytes
 
     def toward(self, target: int, near: int) -> np.ndarray:
         """Row of `target`, exact at least for cells within 2 steps of `near` (the bound
@@ -292,7 +359,7 @@ def match_targets(
     if t_count <= 2 * k + 16:
         # few targets left (late in an episode, far from the agents): their own rows, cached
         # across steps since targets stay put, give the whole (k,T) matrix
-        c = np.stack([dist.row(int(x)) for x in cand])[:, sources].T.astype(np.float64)
+        c = np.stack([dist.lookup(int(x), sources) for x in cand]).T.astype(np.float64)
         for i, row in fixed.items():
             c[i] = row[cand]
         c[c >= UNREACHABLE] = np.inf

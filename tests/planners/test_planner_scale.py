@@ -35,6 +35,28 @@ def test_bounded_rows_are_exact_within_their_limit() -> None:
     assert len(dist._rows) <= 4  # bounded cache
 
 
+def test_row_cache_keeps_boxes_within_its_byte_budget() -> None:
+    rng = np.random.default_rng(2)
+    passable = rng.random((50, 60)) > 0.25
+    budget = 3 * passable.size * 2  # three whole-map uint16 rows
+    dist = Distances(max_rows=1000, dense_cells=0, max_bytes=budget)
+    dist.set_map(passable)
+    cells = np.flatnonzero(passable.ravel())
+    at = cells[::7]
+    for cell in cells[:40]:
+        full = distances_from(passable, [cell])[0]
+        ball = dist.row(cell, limit=4)  # a ball: cached as its 9 x 9 box
+        assert np.array_equal(ball, np.where(full <= 4, full, UNREACHABLE))
+        assert np.array_equal(dist.row(cell), full)
+        assert np.array_equal(dist.lookup(cell, at), full[at])
+        assert dist.cached_bytes <= budget
+    assert 1 <= len(dist._rows) <= 3
+    for cell in cells[:3]:  # evicted rows come back exact
+        assert np.array_equal(dist.row(cell), distances_from(passable, [cell])[0])
+    with pytest.raises(ValueError, match="max_bytes"):
+        Distances(max_bytes=0)
+
+
 def test_heap_matching_equals_full_matrix_matching() -> None:
     rng = np.random.default_rng(0)
     for trial in range(80):
