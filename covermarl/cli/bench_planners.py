@@ -12,9 +12,10 @@ Maps (no downloads, built in code):
 Each planner plays `--episodes` episodes on a 1-env core (odd env seeds, as evaluation
 uses; `covermarl evaluate` gives the full report) and the command prints, per map and
 planner, the wall-clock seconds per episode (planning and env steps together), coverage,
-steps to 100%, the makespan / lower-bound ratio and the process's peak resident memory so
-far (`resource.getrusage`, MB: run one map and planner per command for that planner's own
-peak). A benchmark, not a test: figures depend on the machine, which the output names.
+the process CPU seconds (`time.process_time`: what a shared machine's load does not
+inflate), steps to 100%, the makespan / lower-bound ratio and the process's peak resident
+memory so far (`resource.getrusage`, MB: run one map and planner per command for that
+planner's own peak). A benchmark, not a test: figures depend on the machine, which the output names.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def play(
     `max_steps`, at most so many steps (a shorter, comparable timing on large maps)."""
     core = CoverageCore(cfg, 1, autoreset=False)
     policy = make_planner(planner, cfg, seed=seed)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     obs = core.reset([env_seed])
     w = core.world
     full = 0 if w.covered[0] == w.free_cells[0] else None
@@ -81,6 +82,7 @@ def play(
     free = int(w.free_cells[0])
     return {
         "seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.process_time() - c0,
         "coverage_pct": 100.0 * int(w.covered[0]) / free,
         "steps_to_100": full,
         "lower_bound_steps": makespan_lower_bound(free, cfg.n_agents),
@@ -116,6 +118,7 @@ def bench_map(
                 "episodes": episodes,
                 "seconds_per_episode": float(np.mean([e["seconds"] for e in eps])),
                 "seconds_max": float(np.max([e["seconds"] for e in eps])),
+                "cpu_seconds_per_episode": float(np.mean([e["cpu_seconds"] for e in eps])),
                 "coverage_pct": float(np.mean([e["coverage_pct"] for e in eps])),
                 "steps_to_100": float(np.mean([e["steps_to_100"] for e in done])) if done else None,
                 "lower_bound_steps": float(np.mean([e["lower_bound_steps"] for e in eps])),
@@ -162,14 +165,15 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"machine": machine, "rows": rows}, indent=1))
         return 0
     print(f"machine: {machine}")
-    head = ("map", "planner", "s/episode", "coverage %", "steps to 100%", "bound", "ratio",
-            "peak RSS MB")  # fmt: skip
+    head = ("map", "planner", "s/episode", "CPU s/episode", "coverage %", "steps to 100%",
+            "bound", "ratio", "peak RSS MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
     for r in rows:
         s100 = "-" if r["steps_to_100"] is None else f"{r['steps_to_100']:.1f}"
         ratio = "-" if r["makespan_ratio"] is None else f"{r['makespan_ratio']:.3f}"
         cells = (
             r["map"], r["planner"], f"{r['seconds_per_episode']:.2f}",
+            f"{r['cpu_seconds_per_episode']:.2f}",
             f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio,
             f"{r['peak_rss_mb']:.0f}",
         )  # fmt: skip
