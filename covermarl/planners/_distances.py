@@ -117,7 +117,8 @@ class Distances:
     (least recently used dropped first), and at most `max_bytes` of them: a cached row keeps
     only the bounding box of its finite entries, as uint16 (a ball of radius r: (2r + 1)^2
     cells, 2 bytes each; a whole-map row 2 N bytes), and is expanded to (N,) int32 when
-    read; `set_map` clears them when the map changes.
+    read; the most recently read rows stay expanded too, within `max_hot_bytes` (so a step's
+    repeated reads do not expand again); `set_map` clears them when the map changes.
     Maps of at most `dense_cells` cells get the all-pairs table at once instead (as
     before on the paper's 10x10 and 20x20 maps; 640 kB at 400 cells) and every row is
     exact (`dense`).
@@ -125,7 +126,11 @@ class Distances:
     """
 
     def __init__(
-        self, max_rows: int = 256, dense_cells: int = 400, max_bytes: int = 32 << 20
+        self,
+        max_rows: int = 256,
+        dense_cells: int = 400,
+        max_bytes: int = 32 << 20,
+        max_hot_bytes: int = 8 << 20,
     ) -> None:
         if max_rows < 1:
             raise ValueError(f"max_rows must be >= 1, got {max_rows}")
@@ -134,7 +139,10 @@ class Distances:
         self.max_rows = int(max_rows)
         self.max_bytes = int(max_bytes)
         self.dense_cells = int(dense_cells)
+        self.max_hot_bytes = int(max_hot_bytes)
         self._bytes = 0
+        self._hot_bytes = 0
+        self._hot: OrderedDict[int, np.ndarray] = OrderedDict()  # expanded recent rows
         self._dense: np.ndarray | None = None
         self._passable: np.ndarray | None = None
         self._graph: sparse.csr_matrix | None = None
@@ -154,7 +162,8 @@ class Distances:
         self._graph = (g + g.T).tocsr()  # directed search on a symmetric graph is faster
         self._labels = None
         self._rows.clear()
-        self._bytes = 0
+        self._hot.clear()
+        self._bytes = self._hot_bytes = 0
         self._dense = None
         if passable.size <= self.dense_cells:
             self._dense = all_pairs_distances(self._passable)
@@ -189,7 +198,13 @@ class Distances:
         hit = self._rows.get(cell)
         if hit is not None and hit[0] >= limit:
             self._rows.move_to_end(cell)
-            return self._expand(hit[1], hit[2])
+            hot = self._hot.get(cell)
+            if hot is None:
+                hot = self._expand(hit[1], hit[2])
+                self._keep_hot(cell, hot)
+            else:
+                self._hot.move_to_end(cell)
+            return hot
         passable = self.passable
         if limit >= passable.size:
             limit = math.inf
@@ -204,9 +219,19 @@ class Distances:
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
             )
             out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
-        self._store(cell, limit, out)
         out.flags.writeable = False
+        self._store(cell, limit, out)
+        if cell in self._rows:
+            self._keep_hot(cell, out)
         return out
+
+    def _keep_hot(self, cell: int, out: np.ndarray) -> None:
+        """Keep the expanded row `out` of a cached cell, within max_hot_bytes (LRU)."""
+        self._hot[cell] = out
+        self._hot_bytes += out.nbytes
+        while self._hot_bytes > self.max_hot_bytes and self._hot:
+            _, dropped = self._hot.popitem(last=False)
+            self._hot_bytes -= dropped.nbytes
 
     def _store(self, cell: int, limit: float, out: np.ndarray) -> None:
         """Cache row `out` (N,) of `cell` as the uint16 box of its finite entries (rows with
@@ -214,6 +239,7 @@ class Distances:
         old = self._rows.pop(cell, None)
         if old is not None:
             self._bytes -= old[2].nbytes
+        self._drop_hot(cell)
         h, w = self.passable.shape
         grid = out.reshape(h, w)
         finite = grid < UNREACHABLE
@@ -226,8 +252,14 @@ class Distances:
         self._rows[cell] = (limit, box, packed)
         self._bytes += packed.nbytes
         while len(self._rows) > self.max_rows or (self._bytes > self.max_bytes and self._rows):
-            _, (_, _, dropped) = self._rows.popitem(last=False)
+            gone, (_, _, dropped) = self._rows.popitem(last=False)
             self._bytes -= dropped.nbytes
+            self._drop_hot(gone)
+
+    def _drop_hot(self, cell: int) -> None:
+        hot = self._hot.pop(cell, None)
+        if hot is not None:
+            self._hot_bytes -= hot.nbytes
 
     def _expand(self, box: tuple[int, int, int, int], packed: np.ndarray) -> np.ndarray:
         """(N,) int32 read-only row from its cached box (`UNREACHABLE` outside)."""
@@ -260,8 +292,8 @@ class Distances:
 
     @property
     def cached_bytes(self) -> int:
-        """Bytes of distance rows held in the cache now (not counting the dense table)."""
-        return self._bytes
+        """Bytes of distance rows held now, compact and expanded (not the dense table)."""
+        return self._bytes + self._hot_bytes
 
     def toward(self, target: int, near: int) -> np.ndarray:
         """Row of `target`, exact at least for cells within 2 steps of `near` (the bound

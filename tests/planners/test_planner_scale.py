@@ -39,7 +39,7 @@ def test_row_cache_keeps_boxes_within_its_byte_budget() -> None:
     rng = np.random.default_rng(2)
     passable = rng.random((50, 60)) > 0.25
     budget = 3 * passable.size * 2  # three whole-map uint16 rows
-    dist = Distances(max_rows=1000, dense_cells=0, max_bytes=budget)
+    dist = Distances(max_rows=1000, dense_cells=0, max_bytes=budget, max_hot_bytes=budget)
     dist.set_map(passable)
     cells = np.flatnonzero(passable.ravel())
     at = cells[::7]
@@ -49,8 +49,9 @@ def test_row_cache_keeps_boxes_within_its_byte_budget() -> None:
         assert np.array_equal(ball, np.where(full <= 4, full, UNREACHABLE))
         assert np.array_equal(dist.row(cell), full)
         assert np.array_equal(dist.lookup(cell, at), full[at])
-        assert dist.cached_bytes <= budget
-    assert 1 <= len(dist._rows) <= 3
+        assert dist.cached_bytes <= 3 * budget  # compact, plus 2 expanded rows (int32)
+        assert not dist.row(cell).flags.writeable
+    assert 1 <= len(dist._rows) <= 3 and len(dist._hot) <= 2
     for cell in cells[:3]:  # evicted rows come back exact
         assert np.array_equal(dist.row(cell), distances_from(passable, [cell])[0])
     with pytest.raises(ValueError, match="max_bytes"):
