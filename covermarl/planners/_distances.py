@@ -213,7 +213,12 @@ class Distances:
             if limit < math.inf:
                 out[out > limit] = UNREACHABLE
         elif (2 * limit + 1) ** 2 * 8 <= passable.size:
-            out = _ball(passable, cell, int(limit))  # a small ball: no whole-map search
+            # a small ball: no whole-map search, and cached as its window
+            window, box = _ball_window(passable, cell, int(limit))
+            out = self._expand(box, window)
+            self._store(cell, limit, out, (box, window))
+            self._keep_hot(cell, out)
+            return out
         else:
             d = csgraph.dijkstra(
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
@@ -233,22 +238,32 @@ class Distances:
             _, dropped = self._hot.popitem(last=False)
             self._hot_bytes -= dropped.nbytes
 
-    def _store(self, cell: int, limit: float, out: np.ndarray) -> None:
-        """Cache row `out` (N,) of `cell` as the uint16 box of its finite entries (rows with
-        a distance of 65535 or more are not cached), within max_rows and max_bytes."""
+    def _store(
+        self,
+        cell: int,
+        limit: float,
+        out: np.ndarray,
+        boxed: tuple[tuple[int, int, int, int], np.ndarray] | None = None,
+    ) -> None:
+        """Cache row `out` (N,) of `cell` as the uint16 box of its finite entries (`boxed`:
+        that box and the uint16 window, when known; rows with a distance of 65535 or more
+        are not cached), within max_rows and max_bytes."""
         old = self._rows.pop(cell, None)
         if old is not None:
             self._bytes -= old[2].nbytes
         self._drop_hot(cell)
-        h, w = self.passable.shape
-        grid = out.reshape(h, w)
-        finite = grid < UNREACHABLE
-        rows, cols = np.flatnonzero(finite.any(1)), np.flatnonzero(finite.any(0))
-        if not rows.size or int(out[out < UNREACHABLE].max()) >= _NO_ROW16:
-            return
-        box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
-        sub = grid[box[0] : box[1], box[2] : box[3]]
-        packed = np.where(sub < UNREACHABLE, sub, _NO_ROW16).astype(np.uint16)
+        if boxed is not None:
+            box, packed = boxed
+        else:
+            h, w = self.passable.shape
+            grid = out.reshape(h, w)
+            finite = grid < UNREACHABLE
+            rows, cols = np.flatnonzero(finite.any(1)), np.flatnonzero(finite.any(0))
+            if not rows.size or int(out[out < UNREACHABLE].max()) >= _NO_ROW16:
+                return
+            box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
+            sub = grid[box[0] : box[1], box[2] : box[3]]
+            packed = np.where(sub < UNREACHABLE, sub, _NO_ROW16).astype(np.uint16)
         self._rows[cell] = (limit, box, packed)
         self._bytes += packed.nbytes
         while len(self._rows) > self.max_rows or (self._bytes > self.max_bytes and self._rows):
@@ -324,10 +339,12 @@ class Distances:
         return self._labels
 
 
-def _ball(passable: np.ndarray, cell: int, limit: int) -> np.ndarray:
-    """(N,) int32 BFS distances from the passable `cell` up to `limit` steps over
-    `passable` (H,W) (`UNREACHABLE` beyond), by wavefronts on the (2 limit + 1)^2 window
-    around the cell: a path of <= limit steps never leaves it."""
+def _ball_window(
+    passable: np.ndarray, cell: int, limit: int
+) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """BFS distances from the passable `cell` up to `limit` steps over `passable` (H,W), by
+    wavefronts on the (2 limit + 1)^2 window around the cell (a path of <= limit steps never
+    leaves it): the window as uint16 (65535 beyond the limit) and its box (r0, r1, c0, c1)."""
     h, w = passable.shape
     r, c = divmod(cell, w)
     r0, r1, c0, c1 = (
@@ -337,7 +354,7 @@ def _ball(passable: np.ndarray, cell: int, limit: int) -> np.ndarray:
         min(c + limit + 1, w),
     )
     sub = passable[r0:r1, c0:c1]
-    d = np.full(sub.shape, UNREACHABLE, dtype=np.int32)
+    d = np.full(sub.shape, _NO_ROW16, dtype=np.uint16)
     front = np.zeros(sub.shape, dtype=bool)
     front[r - r0, c - c0] = True
     d[r - r0, c - c0] = 0
@@ -354,9 +371,7 @@ def _ball(passable: np.ndarray, cell: int, limit: int) -> np.ndarray:
         d[nxt] = step
         seen |= nxt
         front = nxt
-    out = np.full(h * w, UNREACHABLE, dtype=np.int32)
-    out.reshape(h, w)[r0:r1, c0:c1] = d
-    return out
+    return d, (r0, r1, c0, c1)
 
 
 def match_targets(
