@@ -114,11 +114,12 @@ class Distances:
     BFS from a cell (`scipy.sparse.csgraph.dijkstra`, unit weights), optionally bounded by a
     `limit` (cells farther than it read `UNREACHABLE`, like unreachable ones), so near
     targets cost a small ball instead of the whole map. At most `max_rows` rows are kept
-    (least recently used dropped first), and at most `max_bytes` of them: a cached row keeps
-    only the bounding box of its finite entries, as uint16 (a ball of radius r: (2r + 1)^2
-    cells, 2 bytes each; a whole-map row 2 N bytes), and is expanded to (N,) int32 when
-    read; the most recently read rows stay expanded too, within `max_hot_bytes` (so a step's
-    repeated reads do not expand again); `set_map` clears them when the map changes.
+    (least recently used dropped first) in each of two tiers: the most recently read rows
+    as (N,) int32, within `max_hot_bytes`, and the rows that fell out of it as uint16 on the
+    box their finite entries can occupy (a ball of radius r: (2r + 1)^2 cells, 2 bytes each;
+    a whole-map row 2 N bytes), within `max_bytes`, expanded again when read. A map whose
+    working set fits the first tier never packs a row; `set_map` clears both tiers when the
+    map changes.
     Maps of at most `dense_cells` cells get the all-pairs table at once instead (as
     before on the paper's 10x10 and 20x20 maps; 640 kB at 400 cells) and every row is
     exact (`dense`).
@@ -142,7 +143,8 @@ class Distances:
         self.max_hot_bytes = int(max_hot_bytes)
         self._bytes = 0
         self._hot_bytes = 0
-        self._hot: OrderedDict[int, np.ndarray] = OrderedDict()  # expanded recent rows
+        # cell -> (limit, (N,) int32 row): the most recently read rows, expanded
+        self._hot: OrderedDict[int, tuple[float, np.ndarray]] = OrderedDict()
         self._dense: np.ndarray | None = None
         self._passable: np.ndarray | None = None
         self._graph: sparse.csr_matrix | None = None
@@ -195,16 +197,16 @@ class Distances:
         cell = int(cell)
         if self._dense is not None:
             return self._dense[cell]
-        hit = self._rows.get(cell)
-        if hit is not None and hit[0] >= limit:
+        hot = self._hot.get(cell)
+        if hot is not None and hot[0] >= limit:
+            self._hot.move_to_end(cell)
+            return hot[1]
+        cold = self._rows.get(cell)
+        if cold is not None and cold[0] >= limit:
             self._rows.move_to_end(cell)
-            hot = self._hot.get(cell)
-            if hot is None:
-                hot = self._expand(hit[1], hit[2])
-                self._keep_hot(cell, hot)
-            else:
-                self._hot.move_to_end(cell)
-            return hot
+            out = self._expand(cold[1], cold[2])
+            self._keep_hot(cell, cold[0], out)
+            return out
         passable = self.passable
         if limit >= passable.size:
             limit = math.inf
@@ -213,68 +215,65 @@ class Distances:
             if limit < math.inf:
                 out[out > limit] = UNREACHABLE
         elif (2 * limit + 1) ** 2 * 8 <= passable.size:
-            # a small ball: no whole-map search, and cached as its window
+            # a small ball: no whole-map search; its window is the compact copy at once
             window, box = _ball_window(passable, cell, int(limit))
             out = self._expand(box, window)
-            self._store(cell, limit, out, (box, window))
-            self._keep_hot(cell, out)
-            return out
+            self._keep_cold(cell, limit, box, window)
         else:
             d = csgraph.dijkstra(
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
             )
             out = np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
         out.flags.writeable = False
-        self._store(cell, limit, out)
-        if cell in self._rows:
-            self._keep_hot(cell, out)
+        self._keep_hot(cell, limit, out)
         return out
 
-    def _keep_hot(self, cell: int, out: np.ndarray) -> None:
-        """Keep the expanded row `out` of a cached cell, within max_hot_bytes (LRU)."""
-        self._hot[cell] = out
+    def _keep_hot(self, cell: int, limit: float, out: np.ndarray) -> None:
+        """Keep the (N,) row `out` expanded, within max_rows and max_hot_bytes; a row that
+        falls out is packed into the compact cache unless it is there already."""
+        old = self._hot.pop(cell, None)
+        if old is not None:
+            self._hot_bytes -= old[1].nbytes
+        self._hot[cell] = (limit, out)
         self._hot_bytes += out.nbytes
-        while self._hot_bytes > self.max_hot_bytes and self._hot:
-            _, dropped = self._hot.popitem(last=False)
-            self._hot_bytes -= dropped.nbytes
+        while len(self._hot) > self.max_rows or (
+            self._hot_bytes > self.max_hot_bytes and len(self._hot) > 1
+        ):
+            gone, (lim, row) = self._hot.popitem(last=False)
+            self._hot_bytes -= row.nbytes
+            cold = self._rows.get(gone)
+            if cold is None or cold[0] < lim:
+                self._pack(gone, lim, row)
 
-    def _store(
-        self,
-        cell: int,
-        limit: float,
-        out: np.ndarray,
-        boxed: tuple[tuple[int, int, int, int], np.ndarray] | None = None,
+    def _pack(self, cell: int, limit: float, out: np.ndarray) -> None:
+        """Keep row `out` of `cell` as uint16 on the box its finite entries can occupy (the
+        window of radius `limit` around the cell, or the whole grid)."""
+        h, w = self.passable.shape
+        if out.size > _NO_ROW16 and int(out[out < UNREACHABLE].max(initial=0)) >= _NO_ROW16:
+            return  # a distance uint16 cannot hold: not cached
+        r, c = divmod(cell, w)
+        if limit < math.inf:
+            lim = int(limit)
+            box = (max(r - lim, 0), min(r + lim + 1, h), max(c - lim, 0), min(c + lim + 1, w))
+        else:
+            box = (0, h, 0, w)
+        sub = out.reshape(h, w)[box[0] : box[1], box[2] : box[3]]
+        self._keep_cold(cell, limit, box, np.where(sub < UNREACHABLE, sub, _NO_ROW16))
+
+    def _keep_cold(
+        self, cell: int, limit: float, box: tuple[int, int, int, int], window: np.ndarray
     ) -> None:
-        """Cache row `out` (N,) of `cell` as the uint16 box of its finite entries (`boxed`:
-        that box and the uint16 window, when known; rows with a distance of 65535 or more
-        are not cached), within max_rows and max_bytes."""
+        """Cache the uint16 `window` of `cell`'s row on `box`, within max_rows and
+        max_bytes (least recently used dropped first)."""
         old = self._rows.pop(cell, None)
         if old is not None:
             self._bytes -= old[2].nbytes
-        self._drop_hot(cell)
-        if boxed is not None:
-            box, packed = boxed
-        else:
-            h, w = self.passable.shape
-            grid = out.reshape(h, w)
-            finite = grid < UNREACHABLE
-            rows, cols = np.flatnonzero(finite.any(1)), np.flatnonzero(finite.any(0))
-            if not rows.size or int(out[out < UNREACHABLE].max()) >= _NO_ROW16:
-                return
-            box = (int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1)
-            sub = grid[box[0] : box[1], box[2] : box[3]]
-            packed = np.where(sub < UNREACHABLE, sub, _NO_ROW16).astype(np.uint16)
+        packed = window.astype(np.uint16)
         self._rows[cell] = (limit, box, packed)
         self._bytes += packed.nbytes
         while len(self._rows) > self.max_rows or (self._bytes > self.max_bytes and self._rows):
-            gone, (_, _, dropped) = self._rows.popitem(last=False)
+            _, (_, _, dropped) = self._rows.popitem(last=False)
             self._bytes -= dropped.nbytes
-            self._drop_hot(gone)
-
-    def _drop_hot(self, cell: int) -> None:
-        hot = self._hot.pop(cell, None)
-        if hot is not None:
-            self._hot_bytes -= hot.nbytes
 
     def _expand(self, box: tuple[int, int, int, int], packed: np.ndarray) -> np.ndarray:
         """(N,) int32 read-only row from its cached box (`UNREACHABLE` outside)."""
@@ -288,16 +287,20 @@ class Distances:
 
     def lookup(self, cell: int, at: np.ndarray) -> np.ndarray:
         """Exact distances (len(at),) int32 from `cell` to the flat cells `at`, read from the
-        cached box without expanding the whole row (the row is computed first if needed)."""
+        cache without expanding a compact row (the row is computed first if needed)."""
         cell = int(cell)
         at = np.asarray(at, dtype=np.int64)
         if self._dense is not None:
             return self._dense[cell][at]
-        hit = self._rows.get(cell)
-        if hit is None or hit[0] < math.inf:
+        hot = self._hot.get(cell)
+        if hot is not None and hot[0] == math.inf:
+            self._hot.move_to_end(cell)
+            return hot[1][at]
+        cold = self._rows.get(cell)
+        if cold is None or cold[0] < math.inf:
             return self.row(cell)[at]
         self._rows.move_to_end(cell)
-        (r0, r1, c0, c1), packed = hit[1], hit[2]
+        (r0, r1, c0, c1), packed = cold[1], cold[2]
         r, c = np.divmod(at, self.passable.shape[1])
         inside = (r >= r0) & (r < r1) & (c >= c0) & (c < c1)
         out = np.full(at.shape, UNREACHABLE, dtype=np.int32)
