@@ -114,8 +114,8 @@ class Distances:
     BFS from a cell (`scipy.sparse.csgraph.dijkstra`, unit weights), optionally bounded by a
     `limit` (cells farther than it read `UNREACHABLE`, like unreachable ones), so near
     targets cost a small ball instead of the whole map. At most `max_rows` rows are kept
-    (least recently used dropped first) in each of two tiers: the most recently read rows
-    as (N,) int32, within `max_hot_bytes`, and the rows that fell out of it as uint16 on the
+    (least recently used dropped first), in two tiers: the most recently read rows as (N,)
+    int32, within `max_hot_bytes`, and the rows that fell out of it as uint16 on the
     box their finite entries can occupy (a ball of radius r: (2r + 1)^2 cells, 2 bytes each;
     a whole-map row 2 N bytes), within `max_bytes`, expanded again when read. A map whose
     working set fits the first tier never packs a row; `set_map` clears both tiers when the
@@ -215,10 +215,9 @@ class Distances:
             if limit < math.inf:
                 out[out > limit] = UNREACHABLE
         elif (2 * limit + 1) ** 2 * 8 <= passable.size:
-            # a small ball: no whole-map search; its window is the compact copy at once
+            # a small ball: no whole-map search
             window, box = _ball_window(passable, cell, int(limit))
             out = self._expand(box, window)
-            self._keep_cold(cell, limit, box, window)
         else:
             d = csgraph.dijkstra(
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
@@ -229,21 +228,27 @@ class Distances:
         return out
 
     def _keep_hot(self, cell: int, limit: float, out: np.ndarray) -> None:
-        """Keep the (N,) row `out` expanded, within max_rows and max_hot_bytes; a row that
-        falls out is packed into the compact cache unless it is there already."""
+        """Keep the (N,) row `out` expanded. Over max_hot_bytes the least recently used
+        expanded rows are packed into the compact tier (unless there already); over
+        max_rows rows in all, the least recently used are dropped (compact ones first)."""
         old = self._hot.pop(cell, None)
         if old is not None:
             self._hot_bytes -= old[1].nbytes
         self._hot[cell] = (limit, out)
         self._hot_bytes += out.nbytes
-        while len(self._hot) > self.max_rows or (
-            self._hot_bytes > self.max_hot_bytes and len(self._hot) > 1
-        ):
+        while self._hot_bytes > self.max_hot_bytes and len(self._hot) > 1:
             gone, (lim, row) = self._hot.popitem(last=False)
             self._hot_bytes -= row.nbytes
             cold = self._rows.get(gone)
             if cold is None or cold[0] < lim:
                 self._pack(gone, lim, row)
+        while len(self._hot) + len(self._rows) > self.max_rows:
+            if self._rows:
+                _, (_, _, dropped) = self._rows.popitem(last=False)
+                self._bytes -= dropped.nbytes
+            else:
+                _, (_, row) = self._hot.popitem(last=False)
+                self._hot_bytes -= row.nbytes
 
     def _pack(self, cell: int, limit: float, out: np.ndarray) -> None:
         """Keep row `out` of `cell` as uint16 on the box its finite entries can occupy (the
@@ -263,15 +268,15 @@ class Distances:
     def _keep_cold(
         self, cell: int, limit: float, box: tuple[int, int, int, int], window: np.ndarray
     ) -> None:
-        """Cache the uint16 `window` of `cell`'s row on `box`, within max_rows and
-        max_bytes (least recently used dropped first)."""
+        """Cache the uint16 `window` of `cell`'s row on `box`, within max_bytes (least
+        recently used dropped first)."""
         old = self._rows.pop(cell, None)
         if old is not None:
             self._bytes -= old[2].nbytes
         packed = window.astype(np.uint16)
         self._rows[cell] = (limit, box, packed)
         self._bytes += packed.nbytes
-        while len(self._rows) > self.max_rows or (self._bytes > self.max_bytes and self._rows):
+        while self._bytes > self.max_bytes and self._rows:
             _, (_, _, dropped) = self._rows.popitem(last=False)
             self._bytes -= dropped.nbytes
 
