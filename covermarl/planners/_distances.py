@@ -216,8 +216,7 @@ class Distances:
                 out[out > limit] = UNREACHABLE
         elif (2 * limit + 1) ** 2 * 8 <= passable.size:
             # a small ball: no whole-map search
-            window, box = _ball_window(passable, cell, int(limit))
-            out = self._expand(box, window)
+            out = _ball(passable, cell, int(limit))
         else:
             d = csgraph.dijkstra(
                 self._graph, directed=True, unweighted=True, indices=cell, limit=limit
@@ -347,12 +346,10 @@ class Distances:
         return self._labels
 
 
-def _ball_window(
-    passable: np.ndarray, cell: int, limit: int
-) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-    """BFS distances from the passable `cell` up to `limit` steps over `passable` (H,W), by
-    wavefronts on the (2 limit + 1)^2 window around the cell (a path of <= limit steps never
-    leaves it): the window as uint16 (65535 beyond the limit) and its box (r0, r1, c0, c1)."""
+def _ball(passable: np.ndarray, cell: int, limit: int) -> np.ndarray:
+    """(N,) int32 BFS distances from the passable `cell` up to `limit` steps over
+    `passable` (H,W) (`UNREACHABLE` beyond), by wavefronts on the (2 limit + 1)^2 window
+    around the cell: a path of <= limit steps never leaves it."""
     h, w = passable.shape
     r, c = divmod(cell, w)
     r0, r1, c0, c1 = (
@@ -362,7 +359,7 @@ def _ball_window(
         min(c + limit + 1, w),
     )
     sub = passable[r0:r1, c0:c1]
-    d = np.full(sub.shape, _NO_ROW16, dtype=np.uint16)
+    d = np.full(sub.shape, UNREACHABLE, dtype=np.int32)
     front = np.zeros(sub.shape, dtype=bool)
     front[r - r0, c - c0] = True
     d[r - r0, c - c0] = 0
@@ -379,7 +376,9 @@ def _ball_window(
         d[nxt] = step
         seen |= nxt
         front = nxt
-    return d, (r0, r1, c0, c1)
+    out = np.full(h * w, UNREACHABLE, dtype=np.int32)
+    out.reshape(h, w)[r0:r1, c0:c1] = d
+    return out
 
 
 def match_targets(
