@@ -253,7 +253,9 @@ class Distances:
         """Keep row `out` of `cell` as uint16 on the box its finite entries can occupy (the
         window of radius `limit` around the cell, or the whole grid)."""
         h, w = self.passable.shape
-        if out.size > _NO_ROW16 and int(out[out < UNREACHABLE].max(initial=0)) >= _NO_ROW16:
+        # only a search beyond 65534 steps on a map of over 65535 cells can exceed uint16
+        wide = limit >= _NO_ROW16 and out.size > _NO_ROW16
+        if wide and int(out[out < UNREACHABLE].max(initial=0)) >= _NO_ROW16:
             return  # a distance uint16 cannot hold: not cached
         r, c = divmod(cell, w)
         if limit < math.inf:
