@@ -21,9 +21,12 @@ each evaluation is O(N * candidates), not O(N^2)):
 - tail exchange (2-opt*): two orders swap their tails, or one hands its tail (either way
   round) to the end of another.
 
-Every step applies the move that lowers the sum of squared order costs most (the makespan
-is the longest order; squares make shortening a long order worth more than a short one, so
-load flows from long orders to short ones), until no move improves or after `max_moves`.
+The orders take turns (costliest first): each makes the move, among those that take cells
+out of it or cut it, that lowers the sum of squared order costs most (the makespan is the
+longest order; squares make shortening a long order worth more than a short one, so load
+flows from long orders to short ones). An order is looked at again once a move touched
+it, and once more after the others settled; the search ends when no order has an
+improving move or after `max_moves` moves.
 The plan whose longest order is shortest among those seen is returned, so the result is
 never longer than the input. Deterministic (ties: the lowest position, then the first
 candidate).
