@@ -51,17 +51,11 @@ from covermarl.config_io import ConfigError, flatten, from_dict, to_dict
 from covermarl.env.config import EnvConfig
 from covermarl.errors import CovermarlError
 from covermarl.paper.cells import setting_of
+from covermarl.runs.aggregate import KEY_METRICS
 
-METRICS: tuple[str, ...] = (
-    "coverage_pct",
-    "coverage_pct_half",
-    "steps_to_95",
-    "steps_to_100",
-    "overlap_ratio",
-    "collisions",
-    "return",
-)
-"""Held-out metrics read from a summary when present (`coverage_pct` is required)."""
+METRICS: tuple[str, ...] = KEY_METRICS
+"""Held-out metrics read from a summary when present (`coverage_pct` is required): the
+aggregate tables' key metrics, one list."""
 
 SUPERVISION: tuple[str, ...] = (
     "train.seed",
@@ -441,14 +435,19 @@ def cfg_name(obj: Mapping[str, Any], path: Path) -> str:
     return Path(m.group(1)).stem if m else path.stem
 
 
+def _check_header(p: Path, obj: dict[str, Any], schema: str) -> None:
+    """`obj` names `schema` and this module's `SCHEMA_VERSION`, else `SummaryError`."""
+    if _get(p, obj, "schema", "str") != schema:
+        raise _fail(p, "schema", f"expected {schema!r}, got {obj['schema']!r}")
+    if _get(p, obj, "version", "int") != SCHEMA_VERSION:
+        raise _fail(p, "version", f"expected {SCHEMA_VERSION}, got {obj['version']}")
+
+
 def load_trial_summary(path: str | Path) -> RunSummary:
     """A reproduce trial's summary (`results/table1/*.json`, see `trial_summary`)."""
     p = Path(path)
     obj = _read_json(p)
-    if _get(p, obj, "schema", "str") != TRIAL_SCHEMA:
-        raise _fail(p, "schema", f"expected {TRIAL_SCHEMA!r}, got {obj['schema']!r}")
-    if _get(p, obj, "version", "int") != SCHEMA_VERSION:
-        raise _fail(p, "version", f"expected {SCHEMA_VERSION}, got {obj['version']}")
+    _check_header(p, obj, TRIAL_SCHEMA)
     name = _get(p, obj, "config_name", "str")
     cfg = _experiment_config(p, obj.get("config"))
     seed = _get(p, obj, "seed", "int")
@@ -476,10 +475,7 @@ def load_planner_summary(path: str | Path) -> RunSummary:
     """A reproduce planner trial's summary (`results/table1/planners/*.json`)."""
     p = Path(path)
     obj = _read_json(p)
-    if _get(p, obj, "schema", "str") != PLANNER_SCHEMA:
-        raise _fail(p, "schema", f"expected {PLANNER_SCHEMA!r}, got {obj['schema']!r}")
-    if _get(p, obj, "version", "int") != SCHEMA_VERSION:
-        raise _fail(p, "version", f"expected {SCHEMA_VERSION}, got {obj['version']}")
+    _check_header(p, obj, PLANNER_SCHEMA)
     planner = _get(p, obj, "planner", "str")
     try:
         env = EnvConfig.from_dict(_get(p, obj, "env", "dict"))
