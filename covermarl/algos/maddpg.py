@@ -5,14 +5,16 @@ One update (:meth:`MADDPG.update`) on a replayed batch:
 1. rewards: ``r_i`` (+ ``alpha_curiosity * R_curiosity`` of the replayed transition when
    curiosity is on; the curiosity module is trained afterwards on the same batch, step 5);
 2. target: ``a'_j = onehot_argmax(pi'_j(o'_j), mask'_j)`` from the target actors on the next
-   observations and next masks, ``y_i = r_i + gamma (1 - terminated_i) Q'_i(s', a')``
+   observations and next masks (``target_actions="sample"``: a sample of the masked softmax
+   instead), ``y_i = r_i + gamma (1 - terminated_i) Q'_i(s', a')``
    (truncation bootstraps: ``terminated_i`` is the agent's own termination, never the
    time-limit);
 3. critics: ``L = mean_b w_b (Q_i(s, a) - y_i)^2`` with ``w`` the PER importance weights (1
    for uniform replay); gradient clipped per network;
-4. actors: ``L = -mean_b Q_i(s, a_1..a~_i..a_k) + logit_reg * mean(logits_i^2)`` where
-   ``a~_i = gumbel_softmax_st(pi_i(o_i), mask_i)`` is a straight-through sample (hard one-hot
-   forward, soft gradient) and the other agents keep their replayed actions;
+4. actors: ``L = -mean_b Q_i(s, a_1..a~_i..a_k) + logit_reg * mean(logits_i^2)
+   - entropy_coef * mean_b H(pi_i)`` where ``a~_i = gumbel_softmax_st(pi_i(o_i), mask_i)`` is
+   a straight-through sample (hard one-hot forward, soft gradient) and the other agents keep
+   their replayed actions;
 5. curiosity module (own Adam) on the batch;
 6. soft target updates ``theta' <- theta' + tau (theta - theta')``.
 
@@ -107,11 +109,25 @@ class MADDPGConfig:
     grad_clip: float | None = 0.5
     """Max gradient norm per network (None = no clipping); 0.5 as in Lowe et al.'s code."""
     gumbel_tau: float = 1.0
-    """Temperature of the straight-through Gumbel-softmax (acting and actor loss)."""
+    """Temperature of the straight-through Gumbel-softmax. Its forward value is the one-hot
+    argmax of ``logits + Gumbel noise`` whatever the temperature, so the actions (acting and
+    the actor loss's own action) are samples of ``softmax(logits)`` for every tau; tau only
+    shapes the actor's gradient (that of ``softmax((logits + g) / tau)``: smaller = closer to
+    the hard sample, larger in scale and variance)."""
     logit_reg: float = 1.0
-    """Weight of the mean squared logits added to the actor loss (Lowe et al.'s p_reg). Their
-    1e-3 lets the straight-through actor saturate within a few hundred updates (entropy ~0,
-    greedy coverage below random on 5x5); 1.0 keeps it learning (docs/training.md)."""
+    """Weight of the mean squared raw (pre-softmax, unmasked) logits added to the actor loss
+    (Lowe et al.'s p_reg, 1e-3 in their code). 1e-3 lets the straight-through actor saturate
+    within a few hundred updates (entropy ~0, greedy coverage below random on 5x5); 1.0 keeps
+    it learning (docs/training.md)."""
+    entropy_coef: float = 0.0
+    """Weight of the entropy bonus of the actor loss: ``- entropy_coef * H(pi_i(.|o_i))`` with
+    H the entropy of the masked softmax (nats), averaged over the batch. 0 = none (the
+    paper; Lowe et al. have none)."""
+    target_actions: Literal["argmax", "sample"] = "argmax"
+    """Target actions ``a'_j`` of the TD target: ``argmax`` = the masked argmax of the target
+    actors (the default); ``sample`` = target policy smoothing, a one-hot sample of the
+    target actor's masked softmax (Gumbel-max, from the learner's generator), so the critic
+    evaluates the stochastic policy that acts (Lowe et al.'s code samples target actions)."""
     share_parameters: bool = False
     """False: one actor and one critic per agent (paper). True: one shared actor and one
     shared critic with an agent-id one-hot input (much faster on CPU)."""
@@ -128,6 +144,7 @@ class MADDPGConfig:
                 "grad_clip": "> 0",
                 "gumbel_tau": "> 0",
                 "logit_reg": ">= 0",
+                "entropy_coef": ">= 0",
             },
         )
 
@@ -448,7 +465,7 @@ class MADDPG(MADDPGReplay):
             metrics["intrinsic_reward"] = float(r_int.mean())
         self.mark_stage("curiosity_forward")
 
-        # 2. TD target from the target actors (argmax on next obs and next masks)
+        # 2. TD target from the target actors (argmax or sample on next obs and next masks)
         with torch.no_grad():
             if self.recurrent:
                 seq_grid = torch.cat([b.grid[: s + 1], b.next_grid[s:]], 0)
@@ -458,7 +475,7 @@ class MADDPG(MADDPGReplay):
                 nxt_logits = _flat2(nxt_logits[s + 1 :])
             else:
                 nxt_logits, _ = self.actor_forward(nxt_grid, nxt_vector, target=True)
-            nxt_a = onehot_argmax(nxt_logits, nxt_mask).reshape(n, 1, k * a_dim)
+            nxt_a = self.target_action(nxt_logits, nxt_mask).reshape(n, 1, k * a_dim)
             q_next = self.critic_forward(nxt_sg, nxt_sv, nxt_a.expand(n, k, k * a_dim), True)
             y = reward + algo.gamma * (1.0 - terminated) * q_next  # (N,k)
         self.mark_stage("targets")
@@ -497,6 +514,10 @@ class MADDPG(MADDPGReplay):
             state_grid, state_vector, joints.reshape(n, k, k * a_dim), frozen=True
         )
         per_agent_actor = -q_pi.mean(0) + algo.logit_reg * logits.pow(2).mean((0, 2))  # (k,)
+        entropy: torch.Tensor | None = None
+        if algo.entropy_coef > 0:  # the default adds no term (bit-identical losses)
+            entropy = masked_entropy(logits, mask)  # (N,k)
+            per_agent_actor = per_agent_actor - algo.entropy_coef * entropy.mean(0)
         actor_loss = per_agent_actor.mean() if self.shared else per_agent_actor.sum()
         self._check_finite("actor_loss", actor_loss)
         self.mark_stage("actor_forward")
@@ -529,7 +550,7 @@ class MADDPG(MADDPGReplay):
 
         td_abs = td.detach().abs().mean(1).view(tl, bsz)  # (T',B) mean over agents
         with torch.no_grad():
-            entropy = masked_entropy(logits, mask).mean()
+            entropy = (masked_entropy(logits, mask) if entropy is None else entropy).mean()
         metrics.update(
             critic_loss=float(per_agent_critic.detach().mean()),
             actor_loss=float(per_agent_actor.detach().mean()),
@@ -542,6 +563,14 @@ class MADDPG(MADDPGReplay):
         out = td_abs.cpu().numpy().astype(np.float64)
         self.mark_stage("metrics")
         return metrics, out
+
+    def target_action(self, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """One-hot target actions ``(..., A)`` from target-actor logits and next masks:
+        the masked argmax, or with ``algo.target_actions == "sample"`` a sample of the masked
+        softmax (Gumbel-max with the learner's generator; the argmax draws nothing)."""
+        if self.algo.target_actions == "sample":
+            return gumbel_softmax_st(logits, mask, 1.0, self.generator).detach()
+        return onehot_argmax(logits, mask)
 
     def _check_finite(self, name: str, value: torch.Tensor) -> None:
         if not bool(torch.isfinite(value)):

@@ -1,4 +1,5 @@
-"""`covermarl` command line: train | evaluate | render | bench | sweep | reproduce | demo.
+"""`covermarl` command line: train | evaluate | diagnose | render | bench | sweep | reproduce |
+demo.
 
 Each command lives in its own module exposing `add_arguments(parser)` and `run(args) -> int`;
 only the chosen command's module is imported, so `covermarl bench env` does not load torch.
@@ -27,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "train": ("covermarl.cli.train", "train a learner from a YAML config"),
     "evaluate": ("covermarl.cli.evaluate", "held-out evaluation of a policy"),
+    "diagnose": ("covermarl.cli.diagnose", "what a MADDPG checkpoint's actors do, held out"),
     "render": ("covermarl.cli.render", "write an episode animation (GIF)"),
     "sweep": ("covermarl.cli.sweep", "run (config x seed) trials locally or on Ray"),
     "reproduce": ("covermarl.cli.reproduce", "reproduce the paper's Table 1"),

@@ -1,0 +1,91 @@
+"""actor_stats (the statistics of `covermarl diagnose`) against evaluate_policy and by hand."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from covermarl.algos.maddpg import MADDPG, MADDPGConfig
+from covermarl.buffers.schema import obs_dims
+from covermarl.cli import main
+from covermarl.cli import policies as P
+from covermarl.config_io import to_dict
+from covermarl.env.config import EnvConfig
+from covermarl.evaluation.actor_stats import actor_stats
+from covermarl.evaluation.evaluate import evaluate_policy
+from covermarl.models.config import ModelConfig
+
+torch.set_num_threads(1)
+
+TINY = EnvConfig(height=5, width=5, n_static_obstacles=3, n_agents=2, n_dynamic_obstacles=1,
+                 max_steps=15, observation="pil", window=3)  # fmt: skip
+MODEL = ModelConfig(actor_hidden=(16,), critic_hidden=(16,))
+
+
+def learner(seed: int = 0) -> MADDPG:
+    return MADDPG(obs_dims(TINY), MADDPGConfig(), MODEL, seed=seed)
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+def test_same_episodes_and_actions_as_evaluate(greedy: bool) -> None:
+    # 70 episodes: a full batch of 64 and a padded one, as in evaluate_policy
+    stats = actor_stats(learner(), TINY, episodes=70, seed=3, greedy=greedy)
+    rep = evaluate_policy(learner().policy(greedy=greedy), TINY, 70, seed=3)
+    assert stats["coverage_pct"] == pytest.approx(rep["summary"]["coverage_pct"]["mean"])
+    assert sum(stats["action_freq"].values()) == pytest.approx(1.0)
+    moves = sum(ep["moves"] for ep in rep["episodes"])
+    # every alive agent-step either moved, was blocked or chose NoOp
+    n = stats["agent_steps"]
+    assert moves == pytest.approx(n * (1 - stats["noop_frac"] - stats["blocked_frac"]))
+    for key in ("blocked_frac", "near_tie_frac", "repeat_obs_frac", "max_prob", "top_gap"):
+        assert 0.0 <= stats[key] <= 1.0, key
+    assert 0.0 <= stats["entropy"] <= np.log(5)
+    assert 0 <= stats["last_gain_step"] <= TINY.max_steps
+
+
+def test_a_constant_noop_actor_repeats_its_observation() -> None:
+    ln = learner()
+    with torch.no_grad():  # only NoOp has a large logit: greedy = always NoOp
+        for p in ln.actors.parameters():
+            p.zero_()
+        bias = [p for name, p in ln.actors.named_parameters() if name.endswith("bias")][-1]
+        bias[..., 4] = 10.0
+    stats = actor_stats(ln, TINY.replace(n_dynamic_obstacles=0), episodes=4, seed=1)
+    assert stats["noop_frac"] == 1.0 and stats["blocked_frac"] == 0.0
+    assert stats["max_prob"] > 0.99 and stats["entropy"] < 0.01
+    # nothing moves: every observation after the first repeats
+    assert stats["repeat_obs_frac"] == pytest.approx(1 - 1 / TINY.max_steps)
+    assert stats["last_gain_step"] == 0.0
+
+
+def test_diagnose_cli_prints_and_writes_json(tmp_path, monkeypatch, capsys) -> None:
+    cfg = tmp_path / "env.yaml"
+    cfg.write_text(json.dumps({"env": to_dict(TINY)}))
+    run = tmp_path / "run"
+    run.mkdir()
+
+    def resolve(spec, env_config, seed=0, device="cpu", sample=False):  # type: ignore[no-untyped-def]
+        assert spec == str(run)
+        return learner().policy(greedy=not sample)
+
+    monkeypatch.setattr(P, "resolve_policy", resolve)
+    out = tmp_path / "stats.json"
+    code = main(["diagnose", "--policy", str(run), "--config", str(cfg), "--episodes", "5",
+                 "--seed", "1", "--json", str(out)])  # fmt: skip
+    assert code == 0
+    text = capsys.readouterr().out
+    assert f"{run}:greedy" in text and f"{run}:sampled" in text
+    stats = json.loads(out.read_text())["stats"]
+    assert [s["greedy"] for s in stats] == [True, False]
+    assert stats[0]["episodes"] == 5 and stats[0]["policy"] == str(run)
+
+
+def test_diagnose_rejects_a_planner(tmp_path, capsys) -> None:
+    cfg = tmp_path / "env.yaml"
+    cfg.write_text(json.dumps({"env": to_dict(TINY)}))
+    code = main(["diagnose", "--policy", "random", "--config", str(cfg), "--episodes", "2"])
+    assert code == 2
+    assert "not a MADDPG checkpoint" in capsys.readouterr().err
