@@ -14,7 +14,8 @@ One update (:meth:`MADDPG.update`) on a replayed batch:
 4. actors: ``L = -mean_b Q_i(s, a_1..a~_i..a_k) + logit_reg * mean(logits_i^2)
    - entropy_coef * mean_b H(pi_i)`` where ``a~_i = gumbel_softmax_st(pi_i(o_i), mask_i)`` is
    a straight-through sample (hard one-hot forward, soft gradient) and the other agents keep
-   their replayed actions;
+   their replayed actions (``actor_gradient="expected"``: ``-sum_a pi_i(a) Q_i(s, a, a_-i)``
+   over all own actions instead of the sample);
 5. curiosity module (own Adam) on the batch;
 6. soft target updates ``theta' <- theta' + tau (theta - theta')``.
 
@@ -63,7 +64,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from covermarl.algos.base import IntrinsicFn, LearnedPolicy, NonFiniteLossError
-from covermarl.algos.gumbel import gumbel_softmax_st, masked_entropy, onehot_argmax
+from covermarl.algos.gumbel import (
+    gumbel_softmax_st,
+    masked_entropy,
+    masked_logits,
+    onehot_argmax,
+)
 from covermarl.algos.maddpg_replay import Batch, MADDPGReplay
 from covermarl.buffers.config import ReplayConfig
 from covermarl.buffers.schema import ObsDims as Dims
@@ -123,6 +129,13 @@ class MADDPGConfig:
     """Weight of the entropy bonus of the actor loss: ``- entropy_coef * H(pi_i(.|o_i))`` with
     H the entropy of the masked softmax (nats), averaged over the batch. 0 = none (the
     paper; Lowe et al. have none)."""
+    actor_gradient: Literal["straight_through", "expected"] = "straight_through"
+    """How the critic's judgement reaches the actor. ``straight_through`` (the paper's
+    MADDPG): ``-Q_i(s, a~_i, a_-i)`` at a straight-through Gumbel-softmax sample ``a~_i``,
+    whose gradient is the critic's input gradient at that one-hot. ``expected``: ``-sum_a
+    pi_i(a|o_i) Q_i(s, a, a_-i)`` with the (frozen) critic scored for every own action
+    ``a`` (others replayed), the exact gradient of the expected Q under the masked softmax
+    (no Gumbel noise, 5x the actor-loss critic rows)."""
     target_actions: Literal["argmax", "sample"] = "argmax"
     """Target actions ``a'_j`` of the TD target: ``argmax`` = the masked argmax of the target
     actors (the default); ``sample`` = target policy smoothing, a one-hot sample of the
@@ -507,12 +520,17 @@ class MADDPG(MADDPGReplay):
             logits = _flat2(logits)
         else:
             logits, _ = self.actor_forward(grid, vector)
-        a_pi = gumbel_softmax_st(logits, mask, algo.gumbel_tau, self.generator)  # (N,k,A)
         eye = torch.eye(k, dtype=torch.bool, device=self.device)[None, :, :, None]  # (1,i,j,1)
-        joints = torch.where(eye, a_pi[:, None], a_onehot[:, None])  # (N,i,j,A)
-        q_pi = self.critic_forward(
-            state_grid, state_vector, joints.reshape(n, k, k * a_dim), frozen=True
-        )
+        if algo.actor_gradient == "expected":
+            q_all = self.own_action_q(state_grid, state_vector, a_onehot)  # (N,k,A) constant
+            pi = F.softmax(masked_logits(logits, mask), -1)
+            q_pi = (pi * q_all).sum(-1)  # (N,k) expected Q under the masked softmax
+        else:
+            a_pi = gumbel_softmax_st(logits, mask, algo.gumbel_tau, self.generator)  # (N,k,A)
+            joints = torch.where(eye, a_pi[:, None], a_onehot[:, None])  # (N,i,j,A)
+            q_pi = self.critic_forward(
+                state_grid, state_vector, joints.reshape(n, k, k * a_dim), frozen=True
+            )
         per_agent_actor = -q_pi.mean(0) + algo.logit_reg * logits.pow(2).mean((0, 2))  # (k,)
         entropy: torch.Tensor | None = None
         if algo.entropy_coef > 0:  # the default adds no term (bit-identical losses)
@@ -563,6 +581,27 @@ class MADDPG(MADDPGReplay):
         out = td_abs.cpu().numpy().astype(np.float64)
         self.mark_stage("metrics")
         return metrics, out
+
+    @torch.no_grad()
+    def own_action_q(
+        self, state_grid: torch.Tensor, state_vector: torch.Tensor, a_onehot: torch.Tensor
+    ) -> torch.Tensor:
+        """``Q_i(s, a_i = a, a_-i)`` for every own action ``a``, the other agents' actions
+        from `a_onehot` (N,k,A): state_grid (N,5,H,W), state_vector (N,S) -> (N,k,A), no
+        gradient. The state is encoded once; the A joint actions are scored in one pass."""
+        n, k, a_dim = a_onehot.shape
+        with self._amp():
+            enc = self.critics.encode(state_grid, state_vector, frozen=True)  # (G,N,H1)
+            own = torch.eye(a_dim, dtype=a_onehot.dtype, device=a_onehot.device)  # (a, A)
+            eye = torch.eye(k, dtype=torch.bool, device=a_onehot.device)[None, None, :, :, None]
+            joints = torch.where(eye, own[:, None, None, None], a_onehot[None, :, None])
+            q = self.critics.score(  # rows ordered (a, N)
+                enc.repeat(1, a_dim, 1),
+                state_vector.repeat(a_dim, 1),
+                joints.reshape(a_dim * n, k, k * a_dim),
+                frozen=True,
+            )
+        return q.float().view(a_dim, n, k).permute(1, 2, 0)
 
     def target_action(self, logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """One-hot target actions ``(..., A)`` from target-actor logits and next masks:

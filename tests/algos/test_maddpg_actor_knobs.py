@@ -1,6 +1,7 @@
-"""The actor-side knobs of MADDPG: logit regulariser, entropy bonus, Gumbel temperature and
-target policy smoothing (`MADDPGConfig.logit_reg / entropy_coef / gumbel_tau /
-target_actions`). Each test checks the loss or the sampled actions against the formula."""
+"""The actor-side knobs of MADDPG: logit regulariser, entropy bonus, Gumbel temperature,
+target policy smoothing and the actor gradient (`MADDPGConfig.logit_reg / entropy_coef /
+gumbel_tau / target_actions / actor_gradient`). Each test checks the loss or the sampled
+actions against the formula."""
 
 from __future__ import annotations
 
@@ -13,7 +14,18 @@ from covermarl.algos.maddpg import MADDPGConfig
 from covermarl.config_io import ConfigError
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
-from tests.algos.test_maddpg import PIL_DIMS, A, K, make_batch, make_learner, params, same
+from covermarl.models.config import ModelConfig
+from tests.algos.test_maddpg import (
+    ETR_DIMS,
+    PIL_DIMS,
+    SMALL_MLP,
+    A,
+    K,
+    make_batch,
+    make_learner,
+    params,
+    same,
+)
 
 torch.set_num_threads(1)
 
@@ -157,3 +169,65 @@ def test_sampled_target_actions_enter_the_td_target(shared: bool) -> None:
     m_argmax, _ = argmax_learner.train_step(batch)
     assert m_sample["q_target_mean"] != m_argmax["q_target_mean"]
     assert m_sample["reward_mean"] == m_argmax["reward_mean"]
+
+
+def _q_all(learner, batch):  # type: ignore[no-untyped-def]
+    """Q_i(s, a_i = a, a_-i replayed) (N,k,A) by one critic_forward per own action."""
+    a_onehot = torch.nn.functional.one_hot(batch.action[0], A).float()
+    eye = torch.eye(K, dtype=torch.bool)[None, :, :, None]
+    out = []
+    with torch.no_grad():
+        for a in range(A):
+            own = torch.nn.functional.one_hot(torch.tensor(a), A).float()
+            joints = torch.where(eye, own.expand_as(a_onehot)[:, None], a_onehot[:, None])
+            out.append(
+                learner.critic_forward(
+                    batch.state_grid[0], batch.state_vector[0], joints.reshape(-1, K, K * A)
+                )
+            )
+    return torch.stack(out, -1)
+
+
+@pytest.mark.parametrize("shared", [False, True])
+@pytest.mark.parametrize("model", [SMALL_MLP, ModelConfig(actor="cnn", critic="cnn")])
+def test_expected_actor_gradient_is_minus_the_policy_weighted_q(
+    shared: bool, model: ModelConfig
+) -> None:
+    dims = PIL_DIMS if model.actor == "mlp" else ETR_DIMS
+    batch = make_batch(dims, b=16)
+    batch.action = torch.randint(
+        0, A, batch.action.shape, generator=torch.Generator().manual_seed(1)
+    )
+    learner = make_learner(shared, model, actor_gradient="expected", logit_reg=0.5)
+    logits, mask = _logits_and_mask(learner, batch)
+    state = learner.generator.get_state()
+    m, _ = learner.train_step(batch)
+    # the critics after the update are those the actor loss used (the actor step leaves them)
+    q_all = _q_all(learner, batch)
+    torch.testing.assert_close(
+        learner.own_action_q(batch.state_grid[0], batch.state_vector[0],
+                             torch.nn.functional.one_hot(batch.action[0], A).float()),
+        q_all, rtol=1e-5, atol=1e-6,
+    )  # fmt: skip
+    pi = torch.softmax(logits.masked_fill(~mask, -1e9), -1)
+    expected = -(pi * q_all).sum(-1).mean() + 0.5 * logits.pow(2).mean()
+    assert m["actor_loss"] == pytest.approx(float(expected), rel=1e-5, abs=1e-6)
+    assert torch.equal(learner.generator.get_state(), state)  # no Gumbel noise drawn
+
+
+def test_expected_actor_gradient_moves_probability_to_the_best_q() -> None:
+    """With the critic fixed, the expected gradient raises pi of the action the critic ranks
+    first in every row (it is the exact gradient of sum_a pi(a) Q(a))."""
+    batch = make_batch(PIL_DIMS, b=16)
+    learner = make_learner(actor_gradient="expected", logit_reg=0.0, actor_lr=0.01)
+    learner.critic_optim.param_groups[0]["lr"] = 0.0  # freeze the critics
+    q_all = None
+    logits0, mask = _logits_and_mask(learner, batch)
+    for _ in range(30):
+        learner.train_step(batch)
+        q_all = _q_all(learner, batch) if q_all is None else q_all
+    logits1, _ = _logits_and_mask(learner, batch)
+    best = q_all.masked_fill(~mask, -1e9).argmax(-1, keepdim=True)
+    p0 = torch.softmax(logits0.masked_fill(~mask, -1e9), -1).gather(-1, best)
+    p1 = torch.softmax(logits1.masked_fill(~mask, -1e9), -1).gather(-1, best)
+    assert float(p1.mean()) > float(p0.mean()) + 0.05
