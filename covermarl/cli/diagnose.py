@@ -35,6 +35,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--seed", type=int, default=0, help="base seed of the eval stream (default: 0)"
     )
     parser.add_argument("--json", metavar="OUT", help="write the statistics as JSON")
+    parser.add_argument(
+        "--critic", action="store_true",
+        help="also load the critics and compare their best own action with the actor's",
+    )  # fmt: skip
+
+
+def _with_critics(spec: str, greedy: bool) -> Any:
+    """The checkpoint's full learner (critics included) as a policy whose Gumbel generator
+    starts where `load_policy`'s does, so its actions equal `covermarl evaluate`'s."""
+    from covermarl.training.checkpoint import (
+        build_learner,
+        read_checkpoint,
+        resolve_checkpoint_path,
+    )
+
+    data = read_checkpoint(resolve_checkpoint_path(spec))
+    learner = build_learner(data["config_obj"])
+    fresh = learner.generator.get_state()
+    learner.load_state_dict(data["learner"])
+    learner.generator.set_state(fresh)
+    return learner.policy(greedy=greedy)
 
 
 def _row(name: str, s: dict[str, Any]) -> str:
@@ -44,6 +65,13 @@ def _row(name: str, s: dict[str, Any]) -> str:
         f"H {s['entropy']:.2f}  pmax {s['max_prob']:.2f}  gap {s['top_gap']:.2f}  "
         f"ties {s['near_tie_frac']:.2f}  noop {s['noop_frac']:.2f}  "
         f"blocked {s['blocked_frac']:.2f}  repeat {s['repeat_obs_frac']:.2f}  [{freq}]"
+        + (
+            f"  critic: noop {s['critic_noop_frac']:.2f} agree {s['critic_agree_frac']:.2f} "
+            f"Q(noop)-Q(moves) {s['q_noop_minus_moves']:+.2f} "
+            f"(>0 in {s['q_noop_above_moves_frac']:.2f})"
+            if "critic_noop_frac" in s
+            else ""
+        )
     )
 
 
@@ -65,7 +93,11 @@ def run(args: argparse.Namespace) -> int:
                 learner = getattr(policy, "learner", None)
                 if learner is None or not hasattr(learner, "actor_forward"):
                     raise PolicySpecError(f"{spec} is not a MADDPG checkpoint")
-                stats = actor_stats(learner, env_config, args.episodes, args.seed, greedy)
+                if args.critic:
+                    learner = _with_critics(spec, greedy).learner
+                stats = actor_stats(
+                    learner, env_config, args.episodes, args.seed, greedy, critic=args.critic
+                )
                 stats["policy"] = spec
                 out.append(stats)
                 print(_row(f"{spec}:{'greedy' if greedy else 'sampled'}", stats))

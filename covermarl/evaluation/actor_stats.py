@@ -44,6 +44,10 @@ class ActorLearner(Protocol):
         self, obs: Observation, hidden: Any, explore: bool = True
     ) -> tuple[np.ndarray, Any, dict[str, np.ndarray]]: ...
 
+    def own_action_q(
+        self, state_grid: torch.Tensor, state_vector: torch.Tensor, a_onehot: torch.Tensor
+    ) -> torch.Tensor: ...
+
 
 def _reset_rows(hidden: Any, first: np.ndarray) -> Any:
     if hidden is None:
@@ -58,6 +62,7 @@ def actor_stats(
     episodes: int = 100,
     seed: int = 0,
     greedy: bool = True,
+    critic: bool = False,
 ) -> dict[str, Any]:
     """Action statistics of `learner`'s actors over `episodes` held-out episodes.
 
@@ -70,6 +75,12 @@ def actor_stats(
     softmax), `max_prob`, `top_gap` (mean top-1 minus top-2 probability), `near_tie_frac`
     (gap below `NEAR_TIE`), `repeat_obs_frac` (the agent's grid and vector were already seen
     by it earlier in the episode) and `allowed_actions` (mean number allowed).
+
+    `critic=True` (the learner's critics must be loaded) also scores every own action with
+    the agent's critic, the others' chosen actions fixed (`own_action_q`), and adds
+    `critic_noop_frac` (the critic's best allowed action is NoOp), `critic_agree_frac` (it
+    is the chosen action), `q_noop_minus_moves` (mean of ``Q(NoOp)`` minus the mean ``Q`` of
+    the allowed moves, steps with a move allowed) and `q_noop_above_moves_frac`.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -80,7 +91,21 @@ def actor_stats(
     a_dim = len(ACTION_NAMES)
     counts = np.zeros(a_dim, dtype=np.int64)
     sums = dict.fromkeys(
-        ("blocked", "entropy", "max_prob", "top_gap", "near_tie", "repeat", "allowed"), 0.0
+        [
+            "blocked",
+            "entropy",
+            "max_prob",
+            "top_gap",
+            "near_tie",
+            "repeat",
+            "allowed",
+            "critic_noop",
+            "critic_agree",
+            "q_gap",
+            "q_gap_pos",
+            "with_move",
+        ],
+        0.0,
     )
     n_steps, coverage, last_gain = 0, [], []
     for start in range(0, episodes, e):
@@ -125,11 +150,36 @@ def actor_stats(
                 key = grid[i].tobytes() + vec[i].tobytes()
                 sums["repeat"] += key in seen[i]
                 seen[i].add(key)
+            if critic:
+                onehot = torch.nn.functional.one_hot(torch.from_numpy(actions), a_dim).float()
+                q = learner.own_action_q(
+                    torch.from_numpy(obs.state_grid), torch.from_numpy(obs.state_vector), onehot
+                ).numpy().reshape(-1, a_dim)[idx]  # fmt: skip
+                allowed = obs.mask.reshape(-1, a_dim)[idx]
+                best = np.where(allowed, q, -np.inf).argmax(-1)
+                sums["critic_noop"] += float((best == a_dim - 1).sum())
+                sums["critic_agree"] += float((best == flat_a).sum())
+                moves = allowed[:, :-1]
+                has = moves.any(-1)
+                mean_move = (q[:, :-1] * moves).sum(-1) / np.maximum(moves.sum(-1), 1)
+                gap_q = (q[:, -1] - mean_move)[has]
+                sums["q_gap"] += float(gap_q.sum())
+                sums["q_gap_pos"] += float((gap_q > 0).sum())
+                sums["with_move"] += float(has.sum())
             n_steps += idx.size
             obs = res.obs
         coverage += (100.0 * w.covered[:n] / w.free_cells[:n]).tolist()
         last_gain += gain[:n].tolist()
     steps = max(n_steps, 1)
+    extra: dict[str, float] = {}
+    if critic:
+        with_move = max(sums["with_move"], 1.0)
+        extra = {
+            "critic_noop_frac": sums["critic_noop"] / steps,
+            "critic_agree_frac": sums["critic_agree"] / steps,
+            "q_noop_minus_moves": sums["q_gap"] / with_move,
+            "q_noop_above_moves_frac": sums["q_gap_pos"] / with_move,
+        }
     return {
         "episodes": episodes,
         "seed": seed,
@@ -148,4 +198,5 @@ def actor_stats(
         "near_tie_frac": sums["near_tie"] / steps,
         "repeat_obs_frac": sums["repeat"] / steps,
         "allowed_actions": sums["allowed"] / steps,
+        **extra,
     }

@@ -89,3 +89,40 @@ def test_diagnose_rejects_a_planner(tmp_path, capsys) -> None:
     code = main(["diagnose", "--policy", "random", "--config", str(cfg), "--episodes", "2"])
     assert code == 2
     assert "not a MADDPG checkpoint" in capsys.readouterr().err
+
+
+def test_critic_statistics_leave_the_actions_alone() -> None:
+    plain = actor_stats(learner(), TINY, episodes=6, seed=2, greedy=False)
+    both = actor_stats(learner(), TINY, episodes=6, seed=2, greedy=False, critic=True)
+    assert {k: v for k, v in both.items() if k in plain} == plain
+    for key in ("critic_noop_frac", "critic_agree_frac", "q_noop_above_moves_frac"):
+        assert 0.0 <= both[key] <= 1.0, key
+    assert np.isfinite(both["q_noop_minus_moves"])
+
+
+def test_diagnose_critic_loads_a_trained_checkpoint(tmp_path, capsys) -> None:
+    from covermarl.config_io import load_yaml
+    from covermarl.training.config import ExperimentConfig
+    from covermarl.training.off_policy import train
+
+    cfg = ExperimentConfig.from_dict({
+        "env": to_dict(TINY), "model": {"actor_hidden": [16], "critic_hidden": [16]},
+        "replay": {"capacity": 2000, "batch_size": 16},
+        "train": {"episodes": 4, "num_envs": 2, "warmup_steps": 20, "updates_per_step": 1,
+                  "eval_every": 0, "eval_episodes": 2, "checkpoint_every": 4},
+        "eval": {"episodes": 2},
+    })  # fmt: skip
+    train(cfg, tmp_path / "run", final_eval=False)
+    env_file = tmp_path / "env.yaml"
+    env_file.write_text(json.dumps({"env": load_yaml(tmp_path / "run" / "config.yaml")["env"]}))
+    out = tmp_path / "stats.json"
+    code = main(["diagnose", "--policy", str(tmp_path / "run"), "--config", str(env_file),
+                 "--episodes", "4", "--critic", "--json", str(out)])  # fmt: skip
+    assert code == 0
+    assert "critic: noop" in capsys.readouterr().out
+    greedy, sampled = json.loads(out.read_text())["stats"]
+    # the sampled actions are those of `covermarl evaluate --sample` on the same maps
+    pol = P.resolve_policy(str(tmp_path / "run"), TINY, seed=0, sample=True)
+    rep = evaluate_policy(pol, TINY, 4, seed=0)
+    assert sampled["coverage_pct"] == pytest.approx(rep["summary"]["coverage_pct"]["mean"])
+    assert "critic_agree_frac" in greedy
