@@ -8,7 +8,7 @@
 
 Evaluates `best.pt` and `last.pt` greedy and sampled, and `random`, on the same 100 held-out
 maps (`covermarl evaluate --policy RUN --policy RUN/last.pt --policy random --config CONFIG
---seed 1 --episodes 100 [--sample]`), adds `covermarl diagnose` statistics, the training
+--seed 1 --episodes 100 [--sample]`), adds `covermarl diagnose --critic` statistics, the training
 episodes' coverage and the run's seconds, and writes the JSON (config, seed, metrics,
 seconds; no checkpoint).
 """
@@ -25,6 +25,7 @@ from typing import Any
 
 import yaml
 
+from covermarl.cli.diagnose import with_critics
 from covermarl.cli.policies import resolve_policy
 from covermarl.env.config import EnvConfig
 from covermarl.evaluation.actor_stats import actor_stats
@@ -66,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--uptime", help="file with `uptime` lines before and after the run")
     p.add_argument("--seed", type=int, default=1, help="held-out base seed (default 1)")
     p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--command", default="", help="the training command, kept in the summary")
+    p.add_argument("--note", default="", help="a remark kept in the summary")
     args = p.parse_args(argv)
     run = Path(args.run)
     config = yaml.safe_load((run / "config.yaml").read_text())
@@ -79,8 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             pol = resolve_policy(spec, env, seed=args.seed, sample=sample)
             rep = evaluate_policy(pol, env, args.episodes, seed=args.seed)
             policies[label][mode] = _summary(rep)
-            pol = resolve_policy(spec, env, seed=args.seed, sample=sample)
-            stats = actor_stats(pol.learner, env, args.episodes, args.seed, greedy=not sample)  # type: ignore[attr-defined]
+            learner = with_critics(spec, greedy=not sample).learner  # same actions as `pol`
+            stats = actor_stats(learner, env, args.episodes, args.seed, not sample, critic=True)
             diagnose.setdefault(label, {})[mode] = stats
     rnd = evaluate_policy(resolve_policy("random", env, seed=args.seed), env, args.episodes,
                           seed=args.seed)  # fmt: skip
@@ -90,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     summary = {
         "run": run.name,
         "machine": f"{platform.machine()} VM, 2 cores, no GPU, shared with other jobs",
+        "command": args.command,
+        "note": args.note,
         "config": config,
         "seed": config["train"]["seed"],
         "eval": {"seed": args.seed, "episodes": args.episodes},

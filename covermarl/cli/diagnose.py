@@ -16,7 +16,7 @@ from typing import Any
 from covermarl.checks import output_file, positive_int
 from covermarl.config_io import ConfigError
 
-__all__ = ["add_arguments", "run"]
+__all__ = ["add_arguments", "run", "with_critics"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -41,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
 
 
-def _with_critics(spec: str, greedy: bool) -> Any:
+def with_critics(spec: str, greedy: bool) -> Any:
     """The checkpoint's full learner (critics included) as a policy whose Gumbel generator
     starts where `load_policy`'s does, so its actions equal `covermarl evaluate`'s."""
     from covermarl.training.checkpoint import (
@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
                 if learner is None or not hasattr(learner, "actor_forward"):
                     raise PolicySpecError(f"{spec} is not a MADDPG checkpoint")
                 if args.critic:
-                    learner = _with_critics(spec, greedy).learner
+                    learner = with_critics(spec, greedy).learner
                 stats = actor_stats(
                     learner, env_config, args.episodes, args.seed, greedy, critic=args.critic
                 )
