@@ -27,6 +27,7 @@ from covermarl.paper.summary_rows import build_rows, pooled_stat, shipped_refere
 from covermarl.paper.table1 import reproduce_table1, setting_envs, table1_configs
 from covermarl.planners import PLANNERS
 from covermarl.training.config import load_experiment_config
+from tests.paper.test_table1 import _env
 
 pytest.importorskip("torch")
 
@@ -34,20 +35,6 @@ REPO_RESULTS = configs_dir().parent / "results"
 
 
 # --------------------------------------------------------------------------- fixtures
-
-
-def _env(setting: str, observation: str = "etr") -> dict[str, Any]:
-    grid, window = setting.split("_w")
-    h, w = (int(x) for x in grid.split("x"))
-    return {
-        "height": h,
-        "width": w,
-        "n_static_obstacles": 6,
-        "n_agents": 2,
-        "max_steps": 8,
-        "observation": observation,
-        "window": int(window),
-    }
 
 
 def _paper_dir(root: Path) -> Path:
@@ -58,17 +45,17 @@ def _paper_dir(root: Path) -> Path:
     for s in SETTINGS:
         pil = {"env": _env(s, "pil"), "model": mlp}
         (paper / f"maddpg_pil_{s}.yaml").write_text(yaml.safe_dump(pil))
-        etr = {"env": _env(s), "model": {"actor": "cnn", "critic": "cnn"}}
+        etr = {"env": _env(s, "etr"), "model": {"actor": "cnn", "critic": "cnn"}}
         (paper / f"ours_etr_{s}.yaml").write_text(yaml.safe_dump(etr))
         mappo = {
-            "env": _env(s),
+            "env": _env(s, "etr"),
             "algo": {"name": "mappo", "num_envs": 4, "rollout_length": 8, "minibatches": 4},
             "train": {"max_cpu_minutes": 15, "max_minutes": 65, "eval_every": 900},
             "eval": {"episodes": 10, "seed": 1},
         }
         (paper / f"mappo_etr_{s}.yaml").write_text(yaml.safe_dump(mappo))
     (root / "peers").mkdir()
-    peer = {"env": _env("10x10_w9"), "ppo": {"budget_s": 900.0, "eval_episodes": 50}}
+    peer = {"env": _env("10x10_w9", "etr"), "ppo": {"budget_s": 900.0, "eval_episodes": 50}}
     (root / "peers" / "sb3_10x10.yaml").write_text(yaml.safe_dump(peer))
     return paper
 

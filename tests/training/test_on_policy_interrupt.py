@@ -20,36 +20,13 @@ from covermarl.training.config import save_experiment_config
 from covermarl.training.logger import read_csv
 from covermarl.training.off_policy import TrainingInterrupted
 from covermarl.training.on_policy import load_run_config, train
+from tests.training.test_on_policy import TINY as TINY_RUN
+from tests.training.test_on_policy import _weights
 
-TINY = [
-    "algo.name=mappo",
-    "env.height=5",
-    "env.width=5",
-    "env.n_static_obstacles=2",
-    "env.n_agents=2",
-    "env.max_steps=12",
-    "env.window=3",
-    "env.n_dynamic_obstacles=0",
-    "algo.num_envs=8",
-    "algo.rollout_length=8",
-    "algo.total_env_steps=256",
-    "algo.minibatches=2",
-    "algo.hidden=16",
-    "algo.critic_hidden=16",
-    "train.eval_every=5",
-    "train.eval_episodes=4",
-    "train.checkpoint_every=1",
-    "eval.episodes=4",
-]
+# the resume test's tiny run, checkpointing after every rollout
+TINY = [*TINY_RUN, "train.checkpoint_every=1"]
 
 QUIET = {"progress": False, "tensorboard": False, "final_eval": False}
-
-
-def _weights(path: Path) -> dict[str, torch.Tensor]:
-    state = torch.load(path, weights_only=False)["learner"]
-    out = {f"actors.{k}": v for k, v in state["actors"].items()}
-    out.update({f"critics.{k}": v for k, v in state["critics"].items()})
-    return out
 
 
 def _updates_in(path: Path) -> int:
