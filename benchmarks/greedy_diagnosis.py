@@ -37,17 +37,11 @@ def main() -> None:
         raise SystemExit(f"{args.policy} is not a PPO checkpoint")
     core = CoverageCore(cfg, args.episodes, autoreset=False)
     obs = core.reset(eval_seeds(args.seed, args.episodes))
-    w, learner = core.world, policy.learner
+    w = core.world
     late: list[np.ndarray] = []
     for t in range(cfg.max_steps):
-        if learner.recurrent and policy.hidden is None:
-            policy.hidden = learner.initial_hidden(args.episodes)
-        grid, vector = learner.local_inputs(obs)
-        with torch.no_grad():
-            logits, policy.hidden = learner._logits(
-                grid, vector, policy.hidden, torch.as_tensor(obs.first)
-            )
-        probs = torch.softmax(ops.masked_logits(logits, torch.as_tensor(obs.mask)), -1).numpy()
+        logits, mask = policy.step_logits(obs)
+        probs = torch.softmax(ops.masked_logits(logits, mask), -1).numpy()
         if t >= args.from_step:
             late.append(probs[w.covered < w.free_cells].reshape(-1, probs.shape[-1]))
         obs = core.step(probs.argmax(-1)).obs

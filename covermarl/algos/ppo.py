@@ -656,14 +656,20 @@ class PPOPolicy:
         self.hidden: torch.Tensor | None = None
 
     @torch.no_grad()
-    def act(self, obs: Observation, world: World | None = None) -> np.ndarray:
-        """Actions ``(E,k)`` int64 inside ``obs.mask``."""
+    def step_logits(self, obs: Observation) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actors' raw logits ``(E,k,A)`` for ``obs`` and its mask as a tensor; advances
+        the recurrent state as acting does (`act` is this plus the choice)."""
         e = obs.grid.shape[0]
         if self.learner.recurrent and (self.hidden is None or self.hidden.shape[0] != e):
             self.hidden = self.learner.initial_hidden(e)
         grid, vector = self.learner.local_inputs(obs)
         logits, self.hidden = self.learner._logits(grid, vector, self.hidden, _t(obs.first))
-        mask = _t(obs.mask)
+        return logits, _t(obs.mask)
+
+    @torch.no_grad()
+    def act(self, obs: Observation, world: World | None = None) -> np.ndarray:
+        """Actions ``(E,k)`` int64 inside ``obs.mask``."""
+        logits, mask = self.step_logits(obs)
         if self.greedy:
             return ops.masked_logits(logits, mask).argmax(-1).numpy()
         return ops.sample_masked(logits, mask, self.gen).numpy()
