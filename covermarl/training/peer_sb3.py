@@ -9,7 +9,7 @@ on the held-out maps of `ppo.eval_seed` (odd seed stream, default 1: Table 1's m
 maps come from the even one). `OUT/summary.json`: config, seed, seconds,
 agent-steps and the held-out coverage (never the model).
 
-    python benchmarks/sb3_maskable_ppo.py --config configs/peers/sb3_maskable_ppo_10x10.yaml \\
+    python benchmarks/sb3_maskable_ppo.py --config configs/peers/sb3_maskable_ppo_10x10_w9.yaml \\
         --budget-s 120 --out runs/peer_sb3_10x10
 """
 

@@ -153,7 +153,11 @@ def test_peer_configs_load_with_their_env_presets(path: Path) -> None:
     for section, values in data.items():
         for key, value in values.items():
             assert resolved[section][key] == value, (section, key)
-    assert cfg.ppo.net_arch == (256, 256) and cfg.ppo.budget_s == 900.0
+    # the peer budgets: 15 min, 20 min for 20x20 w17; CPU time, so load does not matter
+    budget = 1200.0 if (cfg.env.height, cfg.env.window) == (20, 17) else 900.0
+    assert cfg.ppo.net_arch == (256, 256) and cfg.ppo.budget_s == budget
+    assert cfg.ppo.budget_clock == "cpu"
+    assert path.stem.endswith(f"_{cfg.env.height}x{cfg.env.width}_w{cfg.env.window}")
     preset = "paper-10x10" if cfg.env.height == 10 else "paper-20x20"
     fields = {"window": cfg.env.window}
     assert cfg.env == load_env_preset(preset).replace(**fields)

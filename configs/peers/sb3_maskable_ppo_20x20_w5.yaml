@@ -1,7 +1,8 @@
 # Peer row: sb3-contrib MaskablePPO, one shared MLP 256x256 for all agents, SB3 defaults
-# otherwise (no tuning), VecNormalize; 8 envs x 5 agents; 15 minutes of wall clock.
+# otherwise (no tuning), VecNormalize; 8 envs x 5 agents; 15 minutes of this process's CPU
+# time (about 15 min of wall clock on an idle 2-core machine, the issue's peer budget).
 # Env: paper-20x20 (ETR, 5x5 window), the setting of Table 1's 20x20 w5 rows.
-# Run: python benchmarks/sb3_maskable_ppo.py --config configs/peers/sb3_maskable_ppo_20x20.yaml --out runs/peer_sb3_20x20
+# Run: python benchmarks/sb3_maskable_ppo.py --config configs/peers/sb3_maskable_ppo_20x20_w5.yaml --out runs/peer_sb3_20x20_w5
 env:
   height: 20
   width: 20
@@ -17,6 +18,7 @@ ppo:
   num_envs: 8
   vec_normalize: true
   budget_s: 900.0
+  budget_clock: cpu  # seconds of this process's CPU time: comparable across machine load
   seed: 0
   torch_threads: 1
-  eval_episodes: 50
+  eval_episodes: 100
