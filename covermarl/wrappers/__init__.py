@@ -8,6 +8,7 @@ naming the extra to install):
 | | `SB3Policy`: a saved MaskablePPO model as a covermarl `Policy` | |
 | `covermarl.wrappers.torchrl_env` | `torchrl_env`: TorchRL's `PettingZooWrapper` | `torchrl` |
 | `covermarl.wrappers.rllib_env` | `CoverageMultiAgentEnv`, `register_rllib_env` | `rllib` |
+| `covermarl.wrappers.layouts` | the flat and RLlib observation layouts they share | none |
 
 Examples: docs/integrations.md.
 """

@@ -2,23 +2,22 @@
 
 `CoverageMultiAgentEnv(env_config)`: the PettingZoo env's agents, actions and rewards, with
 each observation in the layout of RLlib's action-masking example module
-(`ray.rllib.examples.rl_modules.classes.action_masking_rlm`): `{"observations": (C*z*z + V,)
-float32, "action_mask": (5,) float32}`. `env_config` is a dict: an optional `"preset"` (name or
-YAML path) plus `EnvConfig` fields. `register_rllib_env()` registers it with Ray Tune as
-`"covermarl_coverage"`, so `PPOConfig().environment("covermarl_coverage", env_config={...})`
-builds it in every env runner.
+(`ray.rllib.examples.rl_modules.classes.action_masking_rlm`):
+`{"observations": (C*z*z + V + M,) float32, "action_mask": (5,) float32}`, where with
+`coverage_map` = G the PettingZoo `"coverage_map"` (2, G, G) follows the `"observation"`
+raveled (M = 2 G G, 0 when off; the layouts, and why, in `covermarl.wrappers.layouts`).
+`env_config` is a dict: an optional `"preset"` (name or YAML path) plus `EnvConfig` fields.
+`register_rllib_env()` registers it with Ray Tune as `"covermarl_coverage"`, so
+`PPOConfig().environment("covermarl_coverage", env_config={...})` builds it in every env runner.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-from gymnasium import spaces
-
 import covermarl
-from covermarl.env.types import N_ACTIONS
 from covermarl.wrappers import missing_extra
+from covermarl.wrappers.layouts import rllib_observation_space, rllib_observations
 
 try:
     from ray.rllib.env.multi_agent_env import MultiAgentEnv
@@ -40,25 +39,9 @@ class CoverageMultiAgentEnv(MultiAgentEnv):
         self.par_env = covermarl.parallel_env(preset, **fields)
         self.possible_agents = list(self.par_env.possible_agents)
         self.agents = list(self.possible_agents)
-        inner = self.par_env.observation_space(self.possible_agents[0])["observation"]
-        space = spaces.Dict(
-            {
-                "observations": inner,
-                "action_mask": spaces.Box(0.0, 1.0, (N_ACTIONS,), dtype=np.float32),
-            }
-        )
+        space = rllib_observation_space(self.par_env.observation_space(self.possible_agents[0]))
         self.observation_spaces = dict.fromkeys(self.possible_agents, space)
         self.action_spaces = {a: self.par_env.action_space(a) for a in self.possible_agents}
-
-    @staticmethod
-    def _convert(obs: dict[str, dict[str, np.ndarray]]) -> MultiAgentDict:
-        return {
-            a: {
-                "observations": o["observation"],
-                "action_mask": o["action_mask"].astype(np.float32),
-            }
-            for a, o in obs.items()
-        }
 
     # RLlib's own annotation of reset contradicts gymnasium.Env's (dict keys): theirs is kept
     def reset(  # type: ignore[override]
@@ -67,7 +50,7 @@ class CoverageMultiAgentEnv(MultiAgentEnv):
         """As `CoverageParallelEnv.reset`, observations converted."""
         obs, infos = self.par_env.reset(seed=seed, options=options)
         self.agents = list(self.par_env.agents)
-        return self._convert(obs), dict(infos)
+        return rllib_observations(obs), dict(infos)
 
     def step(self, action_dict: MultiAgentDict) -> tuple[Any, Any, Any, Any, Any]:
         """As `CoverageParallelEnv.step` (actions for the live agents), with RLlib's
@@ -77,7 +60,7 @@ class CoverageMultiAgentEnv(MultiAgentEnv):
         ended = not self.agents
         term["__all__"] = ended and all(term.values())
         trunc["__all__"] = ended and not term["__all__"]
-        return self._convert(obs), rewards, term, trunc, infos
+        return rllib_observations(obs), rewards, term, trunc, infos
 
 
 def register_rllib_env(name: str = ENV_NAME) -> str:

@@ -44,6 +44,7 @@ from covermarl.env.pettingzoo import CoverageParallelEnv
 from covermarl.env.render import rgb_frame
 from covermarl.env.types import N_ACTIONS, Observation, StepResult, learner_vector
 from covermarl.wrappers import missing_extra
+from covermarl.wrappers.layouts import flat_observation_space
 
 try:
     from stable_baselines3.common.vec_env import VecEnv
@@ -120,13 +121,7 @@ class CoverageVecEnv(VecEnv):
         self.num_envs = n = num_envs * k  # set early: VecEnv.__init__ calls get_attr
         self.views = [AgentView(self, i // k, i % k) for i in range(n)]
         obs_space = CoverageParallelEnv(config=config).observation_space("agent_0")
-        box = obs_space["observation"]
-        assert isinstance(box, spaces.Box)
-        if "coverage_map" in obs_space.spaces:  # fractions in [0, 1] after window and vector
-            cmap = obs_space["coverage_map"]
-            assert isinstance(cmap, spaces.Box)
-            high = np.concatenate([box.high, cmap.high.ravel()])
-            box = spaces.Box(np.zeros_like(high), high, dtype=np.float32)
+        box = flat_observation_space(obs_space)
         super().__init__(n, box, spaces.Discrete(N_ACTIONS))
         self._actions: np.ndarray | None = None
         self._returns = np.zeros(n, dtype=np.float64)

@@ -2,11 +2,13 @@
 `PettingZooWrapper` over `CoverageParallelEnv`.
 
 The agents form one group `"agent"` (stacked along a dim of size k); each has
-`("agent", "observation", "observation")` (C*z*z + V,) float32, `("agent", "action_mask")`
-(5,) bool (`use_mask=True`: TorchRL also masks the action spec), `("agent", "action")` an
-integer (`categorical_actions=True`), `("agent", "info", ...)` the env's flat infos (one
-float each: `reward_cover` ... `battery`), and `("agent", "mask")` False for an agent whose
-battery ran out. The episode is done when every agent is (`done_on_any=False`).
+`("agent", "observation", "observation")` (C*z*z + V,) float32 (with `coverage_map` = G
+also `("agent", "observation", "coverage_map")` (2, G, G) float32 in [0, 1], the PettingZoo
+key of that name), `("agent", "action_mask")` (5,) bool (`use_mask=True`: TorchRL also
+masks the action spec), `("agent", "action")` an integer (`categorical_actions=True`),
+`("agent", "info", ...)` the env's flat infos (one float each: `reward_cover` ...
+`battery`), and `("agent", "mask")` False for an agent whose battery ran out. The episode
+is done when every agent is (`done_on_any=False`).
 """
 
 from __future__ import annotations

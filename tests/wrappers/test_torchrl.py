@@ -21,6 +21,7 @@ from covermarl.wrappers.torchrl_env import torchrl_env
 
 FIELDS = {"height": 5, "width": 5, "n_static_obstacles": 3, "n_agents": 2, "max_steps": 20}
 OBS = ("agent", "observation", "observation")
+CMAP = ("agent", "observation", "coverage_map")
 
 
 @pytest.fixture(autouse=True)
@@ -101,3 +102,50 @@ def test_torchrl_ppo_runs_a_few_hundred_frames() -> None:
         frames += batch.numel()
     collector.shutdown()
     assert frames == 300
+
+
+def test_coverage_map_specs_match_the_data_and_a_collector_runs() -> None:
+    """With `coverage_map` = G the PettingZoo `"coverage_map"` key reaches TorchRL as
+    `("agent", "observation", "coverage_map")` (k, 2, G, G) float32 in [0, 1]; an actor
+    reading it beside the flat observation collects a few batches inside the masks."""
+    torch.manual_seed(0)
+    env = torchrl_env(**FIELDS, coverage_map=3, seed=0)
+    check_env_specs(env, seed=0)
+    spec = env.observation_spec[CMAP]
+    assert spec.shape == (2, 2, 3, 3) and spec.dtype == torch.float32
+    assert torch.equal(spec.space.low, torch.zeros(2, 2, 3, 3))
+    assert torch.equal(spec.space.high, torch.ones(2, 2, 3, 3))
+    assert env.observation_spec[OBS].shape == (2, 3 * 5 * 5 + 4)  # the window + vector only
+    rollout = env.rollout(30, break_when_any_done=False)
+    cmap = rollout["next", *CMAP]
+    assert cmap.shape == (30, 2, 2, 3, 3)
+    assert spec.is_in(rollout[CMAP][0]) and all(spec.is_in(c) for c in cmap)
+    covered, free = cmap[:, :, 0], cmap[:, :, 1]
+    assert (covered <= free + 1e-6).all() and covered.sum() > 0 and free.sum() > 0
+    # the minimap follows the agents: it is not the same in every step
+    assert not torch.equal(cmap[0], cmap[-1])
+
+    dim = env.observation_spec[OBS].shape[-1] + 2 * 3 * 3
+    net = nn.Sequential(nn.Linear(dim, 32), nn.Tanh(), nn.Linear(32, 5))
+    logits = TensorDictModule(
+        lambda flat, minimap: net(torch.cat([flat, minimap.flatten(-3)], dim=-1)),
+        in_keys=[OBS, CMAP],
+        out_keys=[("agent", "logits")],
+    )
+    actor = ProbabilisticActor(
+        logits,
+        in_keys={"logits": ("agent", "logits"), "mask": ("agent", "action_mask")},
+        out_keys=[("agent", "action")],
+        distribution_class=MaskedCategorical,
+        spec=env.full_action_spec["agent", "action"],
+    )
+    make = getattr(collectors, "Collector", None) or collectors.SyncDataCollector
+    collector = make(env, actor, frames_per_batch=40, total_frames=120)
+    frames = 0
+    for batch in collector:
+        assert batch[CMAP].shape == (40, 2, 2, 3, 3)
+        taken = batch["agent", "action"]
+        assert batch["agent", "action_mask"].gather(-1, taken.unsqueeze(-1)).all()
+        frames += batch.numel()
+    collector.shutdown()
+    assert frames == 120
