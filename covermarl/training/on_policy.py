@@ -4,9 +4,10 @@
              and one `CoverageCore.step` per step; truncated episodes get V(final_obs))
     update:  `learner.update(rollout)` (GAE, minibatch epochs); a NaN/inf loss raises
              `NonFiniteLossError` naming it, and `last.pt` stays the last good state
-    every `train.eval_every` training episodes (checked at rollout boundaries): greedy
-             coverage on `train.eval_episodes` held-out maps of the odd stream
-             `train.eval_seed` (None = `eval.seed`); the best one is `best.pt`
+    every `train.eval_every` training episodes (checked at rollout boundaries), and after
+             the last update (schedule done or a `train.max_minutes` / `max_cpu_minutes`
+             budget spent): greedy coverage on `train.eval_episodes` held-out maps of the
+             odd stream `train.eval_seed` (None = `eval.seed`); the best one is `best.pt`
     end:     greedy and sampled evaluation of `best.pt` (else the final actors) on
              `eval.episodes` maps of `eval.seed`.
 
@@ -379,7 +380,11 @@ def train(
                 },
             )
             phase = "boundary"
-            if n_ep >= state["next_eval"] or (tc.eval_every and learner.updates_done == c.updates):
+            done = learner.updates_done == c.updates
+            budget_out = timed and _budget_fraction(config, learner.updates_done, wall, cpu) >= 1
+            # the run's last weights (schedule done or budget spent) always get a check, so
+            # best.pt is chosen among every checkpoint, the final one included
+            if n_ep >= state["next_eval"] or (tc.eval_every and (done or budget_out)):
                 te = time.perf_counter()
                 rep = evaluate_policy(learner.policy(greedy=True), config.env, tc.eval_episodes,
                                       seed=eval_seed, progress=False)  # fmt: skip
@@ -401,8 +406,6 @@ def train(
                     save("best.pt")
                 while state["next_eval"] <= n_ep:
                     state["next_eval"] += tc.eval_every
-            done = learner.updates_done == c.updates
-            budget_out = timed and _budget_fraction(config, learner.updates_done, wall, cpu) >= 1
             if n_ep >= state["next_ckpt"] or done or budget_out:
                 save("last.pt")
                 saved_at = learner.updates_done
