@@ -4,6 +4,8 @@ pieces (collector, masked categorical actor, ClipPPOLoss with GAE). Skipped with
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 import torch
 
@@ -27,6 +29,20 @@ CMAP = ("agent", "observation", "coverage_map")
 @pytest.fixture(autouse=True)
 def _one_thread() -> None:
     torch.set_num_threads(1)
+
+
+def _masked_actor(env: Any, logits: TensorDictModule, **kwargs: Any) -> ProbabilisticActor:
+    """A categorical actor over `logits` that never samples a masked action."""
+    if kwargs.get("return_log_prob"):
+        kwargs.setdefault("log_prob_key", ("agent", "sample_log_prob"))
+    return ProbabilisticActor(
+        logits,
+        in_keys={"logits": ("agent", "logits"), "mask": ("agent", "action_mask")},
+        out_keys=[("agent", "action")],
+        distribution_class=MaskedCategorical,
+        spec=env.full_action_spec["agent", "action"],
+        **kwargs,
+    )
 
 
 def test_specs_infos_and_masks() -> None:
@@ -57,15 +73,7 @@ def test_torchrl_ppo_runs_a_few_hundred_frames() -> None:
         in_keys=[OBS],
         out_keys=[("agent", "logits")],
     )
-    actor = ProbabilisticActor(
-        logits,
-        in_keys={"logits": ("agent", "logits"), "mask": ("agent", "action_mask")},
-        out_keys=[("agent", "action")],
-        distribution_class=MaskedCategorical,
-        return_log_prob=True,
-        log_prob_key=("agent", "sample_log_prob"),
-        spec=env.full_action_spec["agent", "action"],
-    )
+    actor = _masked_actor(env, logits, return_log_prob=True)
     critic = TensorDictModule(
         nn.Sequential(nn.Linear(dim, 32), nn.Tanh(), nn.Linear(32, 1)),
         in_keys=[OBS],
@@ -132,13 +140,7 @@ def test_coverage_map_specs_match_the_data_and_a_collector_runs() -> None:
         in_keys=[OBS, CMAP],
         out_keys=[("agent", "logits")],
     )
-    actor = ProbabilisticActor(
-        logits,
-        in_keys={"logits": ("agent", "logits"), "mask": ("agent", "action_mask")},
-        out_keys=[("agent", "action")],
-        distribution_class=MaskedCategorical,
-        spec=env.full_action_spec["agent", "action"],
-    )
+    actor = _masked_actor(env, logits)
     make = getattr(collectors, "Collector", None) or collectors.SyncDataCollector
     collector = make(env, actor, frames_per_batch=40, total_frames=120)
     frames = 0
