@@ -32,7 +32,9 @@ Last, on maps of up to 2,000 free cells, `covermarl.planners.team_paths.improve_
 improves all paths jointly, across region borders (a min-max local search: segments such as
 a room move between paths, tails are exchanged), which is what odd-sized rooms behind 1-cell
 doors and dead-end corridors need: a division of the cells alone cannot tell which room a
-path should end in. Everything is deterministic.
+path should end in. The local search is iterated (`team_kicks` rounds: a random segment of
+the longest path moves to a path it would leave short, the search descends again, the best
+plan is kept), which leaves the local optima of room maps. Everything is deterministic.
 
 **Execution**: each agent's target is the first cell of its path not covered yet. While that
 cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
@@ -458,7 +460,9 @@ class DarpPlanner(BatchPlanner):
     docstring). `regions(e)` and `paths(e)` expose the plan of env e (the division, and
     the paths after tail hand-over and the joint search). iterations: DARP bias updates;
     rebalance_rounds: path-aware rounds of `darp_plan`; team_moves: at most so many moves of
-    the joint path search (0: none)."""
+    the joint path search (0: none) per descent; team_kicks: perturbation rounds of the
+    iterated joint search (0: plain local search; drawn from a fixed seed, so a plan depends
+    only on the map and the starts)."""
 
     name = "darp"
 
@@ -469,6 +473,7 @@ class DarpPlanner(BatchPlanner):
         iterations: int = 100,
         rebalance_rounds: int = 3,
         team_moves: int = 300,
+        team_kicks: int = 40,
     ) -> None:
         super().__init__(env_config, seed)
         if iterations < 1:
@@ -477,9 +482,12 @@ class DarpPlanner(BatchPlanner):
             raise ValueError(f"rebalance_rounds must be >= 0, got {rebalance_rounds}")
         if team_moves < 0:
             raise ValueError(f"team_moves must be >= 0, got {team_moves}")
+        if team_kicks < 0:
+            raise ValueError(f"team_kicks must be >= 0, got {team_kicks}")
         self.iterations = int(iterations)
         self.rebalance_rounds = int(rebalance_rounds)
         self.team_moves = int(team_moves)
+        self.team_kicks = int(team_kicks)
         self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
@@ -508,7 +516,9 @@ class DarpPlanner(BatchPlanner):
         regions, paths = darp_plan(static, starts, self.iterations, self.rebalance_rounds)
         paths = hand_over_tails(static, paths)
         if self.team_moves:
-            paths = improve_team_paths(static, paths, max_moves=self.team_moves)
+            paths = improve_team_paths(
+                static, paths, max_moves=self.team_moves, kicks=self.team_kicks
+            )
         w = static.shape[1]
         self._regions[e] = regions
         self._paths[e] = paths

@@ -27,6 +27,12 @@ longest order; squares make shortening a long order worth more than a short one,
 flows from long orders to short ones). An order is looked at again once a move touched
 it, and once more after the others settled; the search ends when no order has an
 improving move or after `max_moves` moves.
+**Iterated search** (`kicks` rounds): the best plan so far is perturbed (`_kick`: a random
+segment of up to 2 `seg_max` cells leaves the longest order for its cheapest place in one of
+the two orders it would leave cheapest), the search descends again from the two touched
+orders, and the plan with the lowest (longest, sum of squared) order costs is kept. Room
+floors gain most (docs/evaluation.md, `covermarl bench planners --maps rooms`); each kick
+costs about one descent over two orders.
 The plan whose longest order is shortest among those seen is returned, so the result is
 never longer than the input. Deterministic (ties: the lowest position, then the first
 candidate).
@@ -277,24 +283,20 @@ def _apply(st: _Orders, move: _Move) -> tuple[int, int]:
     return s, q
 
 
-def improve_orders(
-    orders: list[np.ndarray],
-    d: np.ndarray,
-    max_moves: int = 300,
-    seg_max: int = 20,
-    radius: int = 1,
-) -> list[np.ndarray]:
-    """The local search of the module docstring on k `orders` (lists of cell ids into the
-    distances d (N,N), together a partition of range(N), start cells first). Returns the
-    orders of the shortest longest walk seen (the input when nothing beats it)."""
-    st = _Orders(orders, d)
-    nb = neighbour_lists(d, radius)
-    best_cost, best = int(st.cost.max()), [o.copy() for o in st.orders]
-    # sweeps: each order to look at in turn (costliest first) makes its best move; an order
-    # is looked at again once a move touched it; with none left, one sweep over all orders
-    # finds what moves elsewhere opened up, and the search ends when that finds nothing
-    dirty = np.ones(len(orders), dtype=bool)
-    moves, full = 0, True
+def _descend(
+    st: _Orders,
+    nb: np.ndarray,
+    seg_max: int,
+    dirty: np.ndarray,
+    max_moves: int,
+    on_move: Callable[[], None],
+) -> int:
+    """Local search on `st` in place until no order has an improving move or after
+    `max_moves` moves: each order to look at (`dirty` (k,) bool, costliest first) makes its
+    best move; an order is looked at again once a move touched it; with none left, one sweep
+    over all orders finds what moves elsewhere opened up. `on_move` runs after each move
+    (to keep the best plan seen). Returns the moves made."""
+    moves, full = 0, bool(dirty.all())
     while moves < max_moves:
         if not dirty.any():
             if full:
@@ -309,8 +311,85 @@ def improve_orders(
             if move is None:
                 continue
             dirty[list(_apply(st, move))], full, moves = True, False, moves + 1
-            if st.cost.max() < best_cost:
-                best_cost, best = int(st.cost.max()), [o.copy() for o in st.orders]
+            on_move()
+    return moves
+
+
+def _kick(st: _Orders, rng: np.random.Generator, seg_max: int) -> tuple[int, int] | None:
+    """Perturbation of the iterated search, in place: a random segment (1..2 `seg_max`
+    cells, never the start) of the costliest order moves, either way round, to its cheapest
+    insertion place in one of the two other orders it would leave cheapest (drawn at
+    random). Returns (source, receiver), or None when the costliest order has < 3 cells."""
+    o, d = st.orders, st.d
+    s = int(np.argmax(st.cost))
+    n = len(o[s])
+    if n < 3 or len(o) < 2:
+        return None
+    a = int(rng.integers(1, n))
+    seg = o[s][a : a + int(rng.integers(1, 2 * seg_max + 1))].copy()
+    inner = int(d[seg[:-1], seg[1:]].sum())
+    options = []  # (receiver's new cost, receiver, insert after index, segment)
+    for q in range(len(o)):
+        if q == s:
+            continue
+        nxt = np.r_[o[q][1:], -1]
+        after = np.maximum(nxt, 0)
+        for sg in (seg, seg[::-1]):
+            add = d[o[q], sg[0]] + np.where(nxt >= 0, d[sg[-1], after] - d[o[q], after], 0)
+            j = int(np.argmin(add))
+            options.append((int(st.cost[q]) + int(add[j]) + inner, q, j, sg))
+    options.sort(key=lambda x: (x[0], x[1], x[2]))
+    _, q, j, sg = options[int(rng.integers(min(2, len(options))))]
+    o[s] = np.concatenate([o[s][:a], o[s][a + len(seg) :]])
+    o[q] = np.concatenate([o[q][: j + 1], sg, o[q][j + 1 :]])
+    st.refresh()
+    return s, q
+
+
+def improve_orders(
+    orders: list[np.ndarray],
+    d: np.ndarray,
+    max_moves: int = 300,
+    seg_max: int = 20,
+    radius: int = 1,
+    kicks: int = 0,
+    seed: int = 0,
+) -> list[np.ndarray]:
+    """The local search of the module docstring on k `orders` (lists of cell ids into the
+    distances d (N,N), together a partition of range(N), start cells first), then `kicks`
+    rounds of the iterated search (`_kick` the best plan, descend from the touched orders,
+    keep the result if its (longest, sum of squared) order costs are lower; `seed` draws
+    the kicks). Returns the orders of the shortest longest walk seen (the input when
+    nothing beats it)."""
+    st = _Orders(orders, d)
+    nb = neighbour_lists(d, radius)
+    k = len(orders)
+    start_cost = int(st.cost.max())
+
+    def key() -> tuple[int, int]:
+        return int(st.cost.max()), int((st.cost * st.cost).sum())
+
+    best_key, best = key(), [o.copy() for o in st.orders]
+
+    def keep() -> None:
+        nonlocal best_key, best
+        if key() < best_key:
+            best_key, best = key(), [o.copy() for o in st.orders]
+
+    _descend(st, nb, seg_max, np.ones(k, dtype=bool), max_moves, keep)
+    rng = np.random.default_rng(seed)
+    for _ in range(kicks):
+        st.orders = [o.copy() for o in best]  # kick the best plan seen
+        st.refresh()
+        touched = _kick(st, rng, seg_max)
+        if touched is None:
+            break
+        dirty = np.zeros(k, dtype=bool)
+        dirty[list(touched)] = True
+        keep()
+        _descend(st, nb, seg_max, dirty, max_moves, keep)
+    if best_key[0] >= start_cost:
+        return [np.asarray(o, dtype=np.int64).copy() for o in orders]
     return best
 
 
@@ -321,6 +400,8 @@ def improve_team_paths(
     seg_max: int = 20,
     radius: int = 1,
     max_cells: int = 2000,
+    kicks: int = 0,
+    seed: int = 0,
 ) -> list[list[Cell]]:
     """Coverage `paths` (one per agent, 4-neighbour steps, together every free cell of
     `static` (H,W)) improved jointly (module docstring). Each returned path starts where
@@ -355,7 +436,7 @@ def improve_team_paths(
         mine = owner[uniq] == a
         orders.append(ids[np.sort(at[mine])])
     before = max(len(p) - 1 for p in paths)
-    better = improve_orders(orders, d, max_moves, seg_max, radius)
+    better = improve_orders(orders, d, max_moves, seg_max, radius, kicks, seed)
     out = [_walk(o, d, cells, w) for o in better]
     if max(len(p) - 1 for p in out) >= before:
         return [list(p) for p in paths]

@@ -6,6 +6,7 @@ factors of the makespan lower bound."""
 import itertools
 
 import numpy as np
+import pytest
 from planner_helpers import lower_bound, rollout
 from scipy import ndimage
 
@@ -129,3 +130,65 @@ def test_darp_on_one_cell_corridors() -> None:
     # measured 1.6-2.2 x the bound
     ratios = _darp_ratios([_comb()] * 4, 3, [1, 3, 5, 7])
     assert ratios.max() <= 2.25, ratios
+
+
+def test_kick_keeps_a_partition_with_fixed_starts() -> None:
+    rng = np.random.default_rng(1)
+    kicked = 0
+    for _ in range(40):
+        free = _connected_free(rng)
+        _, d = tp.free_cell_distances(free)
+        n = len(d)
+        k = int(rng.integers(2, min(4, n) + 1)) if n >= 2 else 1
+        cuts = np.sort(rng.choice(np.arange(1, n), k - 1, replace=False)) if k > 1 else []
+        st = tp._Orders(np.split(rng.permutation(n), cuts), d)
+        starts = [int(o[0]) for o in st.orders]
+        for _ in range(5):
+            longest = int(np.argmax(st.cost))
+            touched = tp._kick(st, rng, 3)
+            if touched is None:
+                assert k < 2 or len(st.orders[longest]) < 3
+                break
+            kicked += 1
+            assert touched[0] == longest and touched[1] != longest
+            assert sorted(np.concatenate(st.orders).tolist()) == list(range(n))
+            assert [int(o[0]) for o in st.orders] == starts
+            cost = np.array([int(d[o[:-1], o[1:]].sum()) for o in st.orders])
+            assert np.array_equal(cost, st.cost)  # tables refreshed
+    assert kicked > 50
+
+
+def _room_plans(n: int, k: int) -> list[tuple[np.ndarray, list]]:
+    out = []
+    for i in range(n):
+        cfg = EnvConfig(layout=room_layout(rooms=5, room=3, seed=i), n_agents=k,
+                        n_static_obstacles=0, window=5)  # fmt: skip
+        core = CoverageCore(cfg, 1)
+        core.reset([2 * i + 1])
+        static, starts = core.world.static[0].copy(), core.world.agent_pos[0].copy()
+        out.append((static, hand_over_tails(static, darp_plan(static, starts)[1])))
+    return out
+
+
+def test_kicks_on_room_maps_valid_deterministic_and_no_longer() -> None:
+    shorter = 0
+    for static, paths in _room_plans(4, k=5):
+        plain = tp.improve_team_paths(static, paths)
+        out = tp.improve_team_paths(static, paths, kicks=25)
+        assert out == tp.improve_team_paths(static, paths, kicks=25)  # deterministic
+        # the kicks start from the plain search's plan and keep the best: never longer
+        assert max(len(p) for p in out) <= max(len(p) for p in plain)
+        shorter += max(len(p) for p in out) < max(len(p) for p in plain)
+        assert {c for p in out for c in p} == {(int(r), int(c)) for r, c in np.argwhere(~static)}
+        for before, path in zip(paths, out, strict=True):
+            assert path[0] == before[0]
+            assert all(not static[r, c] for r, c in path)  # free cells only
+            for (r0, c0), (r1, c1) in itertools.pairwise(path):
+                assert abs(r0 - r1) + abs(c0 - c1) == 1
+    assert shorter >= 2  # the kicks leave local optima on room maps
+
+
+def test_team_kicks_is_validated() -> None:
+    cfg = EnvConfig(height=6, width=6, n_agents=2)
+    with pytest.raises(ValueError, match="team_kicks"):
+        DarpPlanner(cfg, team_kicks=-1)
