@@ -1,0 +1,42 @@
+"""DARP with and without the iterated joint search (`DarpPlanner(team_kicks=K)`) on the maps
+of `covermarl bench planners`, same episodes, one table.
+
+    python benchmarks/darp_kicks.py --maps rooms,blocks --kicks 0,40 --episodes 50
+
+`covermarl bench planners` builds every planner with its defaults; this script swaps in
+`DarpPlanner` with each `--kicks` value and reuses the bench's episodes and row figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+
+import covermarl.planners as planners
+from covermarl.cli.bench_planners import bench_map
+from covermarl.planners.darp import DarpPlanner
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--maps", default="rooms,blocks")
+    parser.add_argument("--kicks", default="0,40")
+    parser.add_argument("--episodes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    print("| map | team_kicks | steps to 100% | makespan / bound | censored | CPU s / episode |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for name in args.maps.split(","):
+        for kicks in (int(k) for k in args.kicks.split(",")):
+            planners._CLASSES["darp"] = functools.partial(DarpPlanner, team_kicks=kicks)
+            (row,) = bench_map(name, ["darp"], args.episodes, args.seed)
+            steps, ratio = row["steps_to_100"], row["makespan_ratio"]
+            print(
+                f"| {name} | {kicks} | {steps:.1f} | {ratio:.3f} | {row['censored']} "
+                f"| {row['cpu_seconds_per_episode']:.2f} |",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    main()
