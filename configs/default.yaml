@@ -16,10 +16,10 @@ env:
   max_steps: 90
   observation: etr
   window: 9
-  # the learner also pays 3 per agent-step until the episode ends (a makespan cost), as the
-  # paper configs do: with the paper's reward alone greedy play parks (docs/ppo.md)
+  # the learner also pays 10 per agent-step until the episode ends (a makespan cost): with the
+  # paper's reward alone greedy play parks; 10 beat 3 on 10x10 (docs/ppo.md, "Step cost 10")
   extra_rewards: [step_cost]
-  extra_reward_coefs: [3.0]
+  extra_reward_coefs: [10.0]
 algo:
   name: mappo
   num_envs: 128

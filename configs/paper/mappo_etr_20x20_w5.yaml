@@ -13,7 +13,8 @@ env:
   observation: etr
   window: 5
   # the learner also pays 3 per agent-step until the episode ends (a makespan cost): with the
-  # paper's reward alone the greedy policy parks once the last cells are far (docs/ppo.md)
+  # paper's reward alone the greedy policy parks once the last cells are far (docs/ppo.md);
+  # 10 did better on 10x10 but has not been trained on 20x20 yet
   extra_rewards: [step_cost]
   extra_reward_coefs: [3.0]
 algo:
