@@ -32,9 +32,11 @@ Last, on maps of up to 2,000 free cells, `covermarl.planners.team_paths.improve_
 improves all paths jointly, across region borders (a min-max local search: segments such as
 a room move between paths, tails are exchanged), which is what odd-sized rooms behind 1-cell
 doors and dead-end corridors need: a division of the cells alone cannot tell which room a
-path should end in. The local search is iterated (`team_kicks` rounds: a random segment of
-the longest path moves to a path it would leave short, the search descends again, the best
-plan is kept), which leaves the local optima of room maps. Everything is deterministic.
+path should end in. The local search can be iterated (`team_kicks` rounds, off by default: a
+random segment of the longest path moves to a path it would leave short, the search descends
+again, the best plan is kept), which leaves the local optima of room maps (`rooms` of `bench
+planners`: 1.297 -> 1.232 x the bound with 40 kicks, at 5x the planning CPU; nothing gained
+on the paper presets, benchmarks/darp_kicks.py). Everything is deterministic.
 
 **Execution**: each agent's target is the first cell of its path not covered yet. While that
 cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
@@ -461,8 +463,8 @@ class DarpPlanner(BatchPlanner):
     the paths after tail hand-over and the joint search). iterations: DARP bias updates;
     rebalance_rounds: path-aware rounds of `darp_plan`; team_moves: at most so many moves of
     the joint path search (0: none) per descent; team_kicks: perturbation rounds of the
-    iterated joint search (0: plain local search; drawn from a fixed seed, so a plan depends
-    only on the map and the starts)."""
+    iterated joint search (0, the default: plain local search; 40 suits room maps; drawn from
+    a fixed seed, so a plan depends only on the map and the starts)."""
 
     name = "darp"
 
@@ -473,7 +475,7 @@ class DarpPlanner(BatchPlanner):
         iterations: int = 100,
         rebalance_rounds: int = 3,
         team_moves: int = 300,
-        team_kicks: int = 40,
+        team_kicks: int = 0,
     ) -> None:
         super().__init__(env_config, seed)
         if iterations < 1:
