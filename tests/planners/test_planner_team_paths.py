@@ -69,11 +69,17 @@ def _random_plans(n: int, seed: int) -> list[tuple[np.ndarray, list]]:
         h, w = (int(x) for x in rng.integers(4, 13, size=2))
         k = int(rng.integers(1, 6))
         cfg = EnvConfig(height=h, width=w, n_static_obstacles=h * w // 8, n_agents=k)
-        core = CoverageCore(cfg, 1)
-        core.reset(2000 + i)
-        static, starts = core.world.static[0].copy(), core.world.agent_pos[0].copy()
-        out.append((static, hand_over_tails(static, darp_plan(static, starts)[1])))
+        out.append(_plan(cfg, 2000 + i))
     return out
+
+
+def _plan(cfg: EnvConfig, seed: int | list[int]) -> tuple[np.ndarray, list]:
+    """The static map of a 1-env core reset with `seed` and its DARP paths after tail
+    hand-over."""
+    core = CoverageCore(cfg, 1)
+    core.reset(seed)
+    static, starts = core.world.static[0].copy(), core.world.agent_pos[0].copy()
+    return static, hand_over_tails(static, darp_plan(static, starts)[1])
 
 
 def test_improved_paths_are_valid_never_longer_and_deterministic() -> None:
@@ -163,10 +169,7 @@ def _room_plans(n: int, k: int) -> list[tuple[np.ndarray, list]]:
     for i in range(n):
         cfg = EnvConfig(layout=room_layout(rooms=5, room=3, seed=i), n_agents=k,
                         n_static_obstacles=0, window=5)  # fmt: skip
-        core = CoverageCore(cfg, 1)
-        core.reset([2 * i + 1])
-        static, starts = core.world.static[0].copy(), core.world.agent_pos[0].copy()
-        out.append((static, hand_over_tails(static, darp_plan(static, starts)[1])))
+        out.append(_plan(cfg, [2 * i + 1]))
     return out
 
 
