@@ -11,7 +11,7 @@ agents, frozen critics for the actor loss, one curiosity feature pass over ``o``
 from __future__ import annotations
 
 from contextlib import AbstractContextManager
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import torch
 
@@ -20,8 +20,14 @@ from covermarl.algos.maddpg_replay import Batch
 from covermarl.exploration.curiosity import CuriosityLoss, CuriosityModule
 from covermarl.models.ensemble import ActorEnsemble, CriticEnsemble
 
-if TYPE_CHECKING:  # the config lives beside the learner, which imports this module
-    from covermarl.algos.maddpg import MADDPGConfig
+
+class _PassConfig(Protocol):
+    """What the passes read of `MADDPGConfig` (which lives beside the learner, the module that
+    imports this one: naming it here would make an import cycle)."""
+
+    @property
+    def target_actions(self) -> str: ...
+
 
 # (h, c), each (N, k, hidden); None for stateless actors.
 AgentHidden = tuple[torch.Tensor, torch.Tensor] | None
@@ -35,7 +41,7 @@ class MADDPGPasses:
     target_actors: ActorEnsemble
     target_critics: CriticEnsemble
     curiosity: CuriosityModule | None
-    algo: MADDPGConfig
+    algo: _PassConfig
     device: torch.device
     precision: str
     generator: torch.Generator

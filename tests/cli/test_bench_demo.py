@@ -218,9 +218,14 @@ def test_demo_on_policy_budget_and_interrupted_runs(tmp_path: Path) -> None:
     assert main(argv) == 0
     run = json.loads((out / "summary.json").read_text())
     assert run["stopped_early"] and run["updates"] == 1
-    # no progress check ran yet (eval_every 16 episodes, 8 per rollout): last.pt is evaluated
+    # no scheduled progress check ran yet (eval_every 16 episodes, 8 per rollout), so the
+    # budget stop checks the last weights: best.pt holds them and is what the demo evaluates
     summary = json.loads((out / "demo_summary.json").read_text())
-    assert not (out / "best.pt").exists() and summary["checkpoint"] == "last.pt"
+    assert summary["checkpoint"] == "best.pt"
+    best, last = read_checkpoint(out / "best.pt"), read_checkpoint(out / "last.pt")
+    assert best["learner"]["updates_done"] == last["learner"]["updates_done"] == 1
+    for name, tensor in best["learner"]["actors"].items():
+        assert torch.equal(tensor, last["learner"]["actors"][name]), name
     before = _files(out)
     assert main(argv) == 0
     assert json.loads((out / "demo_summary.json").read_text())["trained"] is False
