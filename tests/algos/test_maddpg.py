@@ -68,6 +68,21 @@ def make_batch(dims: Dims, t: int = 1, b: int = 6, seed: int = 0, burn_in: int =
     )
 
 
+def spy_target_joints(learner: MADDPG) -> list[torch.Tensor]:
+    """The joint actions fed to the target critics by every later update, in call order."""
+    seen: list[torch.Tensor] = []
+    original = learner.critic_forward
+
+    def spy(sg: torch.Tensor, sv: torch.Tensor, joints: torch.Tensor, target: bool = False,
+            frozen: bool = False):  # fmt: skip
+        if target:
+            seen.append(joints.clone())
+        return original(sg, sv, joints, target, frozen)
+
+    learner.critic_forward = spy  # type: ignore[method-assign,assignment]
+    return seen
+
+
 def params(module: torch.nn.Module) -> list[torch.Tensor]:
     return [p.detach().clone() for p in module.parameters()]
 
@@ -85,16 +100,7 @@ def test_target_actions_respect_next_masks(shared: bool) -> None:
     nm[..., 0, 0] = True
     nm[..., 1, 3] = True
     batch.next_mask = nm
-    seen: list[torch.Tensor] = []
-    original = learner.critic_forward
-
-    def spy(sg: torch.Tensor, sv: torch.Tensor, joints: torch.Tensor, target: bool = False,
-            frozen: bool = False):  # fmt: skip
-        if target:
-            seen.append(joints.clone())
-        return original(sg, sv, joints, target, frozen)
-
-    learner.critic_forward = spy  # type: ignore[method-assign,assignment]
+    seen = spy_target_joints(learner)
     learner.update(batch)
     assert len(seen) == 1
     joint = seen[0].reshape(32, K, K, A)  # (N, critic i, agent j, A)

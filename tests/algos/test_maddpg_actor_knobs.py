@@ -25,6 +25,7 @@ from tests.algos.test_maddpg import (
     make_learner,
     params,
     same,
+    spy_target_joints,
 )
 
 torch.set_num_threads(1)
@@ -145,17 +146,8 @@ def test_sampled_target_actions_enter_the_td_target(shared: bool) -> None:
     batch = make_batch(PIL_DIMS, b=64)
     batch.next_mask[..., 1, :] = False
     batch.next_mask[..., 1, 2] = True  # agent 1 has one allowed next action
-    seen: list[torch.Tensor] = []
     learner = make_learner(shared, target_actions="sample")
-    original = learner.critic_forward
-
-    def spy(sg: torch.Tensor, sv: torch.Tensor, joints: torch.Tensor, target: bool = False,
-            frozen: bool = False):  # fmt: skip
-        if target:
-            seen.append(joints.clone())
-        return original(sg, sv, joints, target, frozen)
-
-    learner.critic_forward = spy  # type: ignore[method-assign,assignment]
+    seen = spy_target_joints(learner)
     logits, _ = learner.actor_forward(batch.next_grid[0], batch.next_vector[0], target=True)
     m_sample, _ = learner.train_step(batch)
     joint = seen[0].reshape(64, K, K, A)[:, 0]  # critic 0's input: (N, agent j, A)

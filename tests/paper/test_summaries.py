@@ -27,7 +27,7 @@ from covermarl.paper.summary_rows import build_rows, pooled_stat, shipped_refere
 from covermarl.paper.table1 import reproduce_table1, setting_envs, table1_configs
 from covermarl.planners import PLANNERS
 from covermarl.training.config import load_experiment_config
-from tests.paper.test_table1 import _env
+from tests.paper.test_table1 import _env, _first_table
 
 pytest.importorskip("torch")
 
@@ -123,16 +123,6 @@ def _peer(root: Path, results: Path) -> None:
             },
         },
     )
-
-
-def _first_table(text: str, heading: str) -> list[list[str]]:
-    rows: list[list[str]] = []
-    for line in text.split(heading, 1)[1].splitlines():
-        if line.startswith("|"):
-            rows.append([c.strip() for c in line.strip("|").split("|")])
-        elif rows:
-            break
-    return rows[2:]
 
 
 # --------------------------------------------------------------------------- schema

@@ -27,16 +27,22 @@ def _connected_free(rng: np.random.Generator) -> np.ndarray:
     return labels == (np.argmax(np.bincount(labels.ravel())[1:]) + 1)
 
 
+def _random_orders(rng: np.random.Generator, min_k: int) -> tuple[np.ndarray, int, int, tp._Orders]:
+    """Distances d, cell count n, order count k (min_k..4, at most n) and k random orders
+    partitioning the free cells of a random connected map."""
+    free = _connected_free(rng)
+    _, d = tp.free_cell_distances(free)
+    n = len(d)
+    k = int(rng.integers(min_k, min(4, n) + 1)) if n >= min_k else 1
+    cuts = np.sort(rng.choice(np.arange(1, n), k - 1, replace=False)) if k > 1 else []
+    return d, n, k, tp._Orders(np.split(rng.permutation(n), cuts), d)
+
+
 def test_every_move_changes_the_costs_as_predicted() -> None:
     rng = np.random.default_rng(0)
     moves = 0
     for _ in range(60):
-        free = _connected_free(rng)
-        _, d = tp.free_cell_distances(free)
-        n = len(d)
-        k = int(rng.integers(1, min(4, n) + 1))
-        cuts = np.sort(rng.choice(np.arange(1, n), k - 1, replace=False)) if k > 1 else []
-        st = tp._Orders(np.split(rng.permutation(n), cuts), d)
+        d, n, k, st = _random_orders(rng, min_k=1)
         nb = tp.neighbour_lists(d, int(rng.integers(1, 3)))
         starts = [int(o[0]) for o in st.orders]
         for it in range(200):
@@ -142,12 +148,7 @@ def test_kick_keeps_a_partition_with_fixed_starts() -> None:
     rng = np.random.default_rng(1)
     kicked = 0
     for _ in range(40):
-        free = _connected_free(rng)
-        _, d = tp.free_cell_distances(free)
-        n = len(d)
-        k = int(rng.integers(2, min(4, n) + 1)) if n >= 2 else 1
-        cuts = np.sort(rng.choice(np.arange(1, n), k - 1, replace=False)) if k > 1 else []
-        st = tp._Orders(np.split(rng.permutation(n), cuts), d)
+        d, n, k, st = _random_orders(rng, min_k=2)
         starts = [int(o[0]) for o in st.orders]
         for _ in range(5):
             longest = int(np.argmax(st.cost))
