@@ -3,18 +3,15 @@ of `covermarl bench planners`, same episodes, one table.
 
     python benchmarks/darp_kicks.py --maps rooms,blocks --kicks 0,40 --episodes 50
 
-`covermarl bench planners` builds every planner with its defaults; this script swaps in
-`DarpPlanner` with each `--kicks` value and reuses the bench's episodes and row figures.
+`covermarl bench planners` builds every planner with its defaults; this script passes each
+`--kicks` value to `DarpPlanner` and reuses the bench's episodes and row figures.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 
-import covermarl.planners as planners
 from covermarl.cli.bench_planners import bench_map
-from covermarl.planners.darp import DarpPlanner
 
 
 def main() -> None:
@@ -28,8 +25,8 @@ def main() -> None:
     print("| --- | --- | --- | --- | --- | --- |")
     for name in args.maps.split(","):
         for kicks in (int(k) for k in args.kicks.split(",")):
-            planners._CLASSES["darp"] = functools.partial(DarpPlanner, team_kicks=kicks)
-            (row,) = bench_map(name, ["darp"], args.episodes, args.seed)
+            options = {"team_kicks": kicks}
+            (row,) = bench_map(name, ["darp"], args.episodes, args.seed, options=options)
             steps, ratio = row["steps_to_100"], row["makespan_ratio"]
             print(
                 f"| {name} | {kicks} | {steps:.1f} | {ratio:.3f} | {row['censored']} "

@@ -27,6 +27,7 @@ import platform
 import resource
 import sys
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -61,13 +62,19 @@ def map_config(name: str, episode: int = 0) -> EnvConfig:
 
 
 def play(
-    planner: str, cfg: EnvConfig, env_seed: int, seed: int, max_steps: int | None = None
+    planner: str,
+    cfg: EnvConfig,
+    env_seed: int,
+    seed: int,
+    max_steps: int | None = None,
+    options: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """One episode of `planner` on a 1-env core reset with `env_seed`: seconds (planning and
-    env steps), final coverage %, steps to 100% (None if never) and the lower bound; with
-    `max_steps`, at most so many steps (a shorter, comparable timing on large maps)."""
+    """One episode of `planner` (built with `options`, see `make_planner`) on a 1-env core
+    reset with `env_seed`: seconds (planning and env steps), final coverage %, steps to 100%
+    (None if never) and the lower bound; with `max_steps`, at most so many steps (a shorter,
+    comparable timing on large maps)."""
     core = CoverageCore(cfg, 1, autoreset=False)
-    policy = make_planner(planner, cfg, seed=seed)
+    policy = make_planner(planner, cfg, seed=seed, **(options or {}))
     t0, c0 = time.perf_counter(), time.process_time()
     obs = core.reset([env_seed])
     w = core.world
@@ -97,16 +104,21 @@ def peak_rss_mb() -> float:
 
 
 def bench_map(
-    name: str, planners: list[str], episodes: int, seed: int, max_steps: int | None = None
+    name: str,
+    planners: list[str],
+    episodes: int,
+    seed: int,
+    max_steps: int | None = None,
+    options: Mapping[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """One row per planner: seconds per episode and coverage figures on map `name`
     (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed;
-    episodes cut at `max_steps` when given)."""
+    episodes cut at `max_steps` when given; `options` to every planner's class)."""
     rows = []
     env_seeds = eval_seeds(seed, episodes)
     for planner in planners:
         eps = [
-            play(planner, map_config(name, i), env_seeds[i], seed, max_steps)
+            play(planner, map_config(name, i), env_seeds[i], seed, max_steps, options)
             for i in range(episodes)
         ]
         done = [e for e in eps if e["steps_to_100"] is not None]

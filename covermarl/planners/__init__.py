@@ -13,6 +13,8 @@ actions its mask allows. `make_planner(name, env_config, seed)` builds one by na
 
 from __future__ import annotations
 
+from typing import Any
+
 from covermarl.env.config import EnvConfig
 from covermarl.planners.darp import DarpPlanner, darp_plan, darp_regions, makespan_lower_bound
 from covermarl.planners.frontier import FrontierPlanner
@@ -32,12 +34,13 @@ _CLASSES: dict[str, type] = {
 }
 
 
-def make_planner(name: str, env_config: EnvConfig, seed: int = 0) -> Policy:
+def make_planner(name: str, env_config: EnvConfig, seed: int = 0, **options: Any) -> Policy:
     """The planner called `name` (one of `PLANNERS`) for envs of `env_config`; `seed` seeds
-    its random choices. Unknown names raise ValueError listing the planners."""
+    its random choices; `options` go to its class (e.g. `team_kicks` of `DarpPlanner`).
+    Unknown names raise ValueError listing the planners."""
     if name not in _CLASSES:
         raise ValueError(f"unknown planner {name!r}; planners: {', '.join(PLANNERS)}")
-    planner: Policy = _CLASSES[name](env_config, seed=seed)
+    planner: Policy = _CLASSES[name](env_config, seed=seed, **options)
     return planner
 
 

@@ -12,7 +12,7 @@ from scipy import ndimage
 
 from covermarl.env import CoverageCore, EnvConfig
 from covermarl.env.maps import grid_to_layout
-from covermarl.planners import DarpPlanner, darp_plan
+from covermarl.planners import DarpPlanner, darp_plan, make_planner
 from covermarl.planners import team_paths as tp
 from covermarl.planners.darp import hand_over_tails
 from covermarl.planners.maps import room_layout
@@ -190,6 +190,15 @@ def test_kicks_on_room_maps_valid_deterministic_and_no_longer() -> None:
             for (r0, c0), (r1, c1) in itertools.pairwise(path):
                 assert abs(r0 - r1) + abs(c0 - c1) == 1
     assert shorter >= 2  # the kicks leave local optima on room maps
+
+
+def test_make_planner_passes_options_to_the_class() -> None:
+    cfg = EnvConfig(height=6, width=6, n_static_obstacles=3, n_agents=2)
+    planner = make_planner("darp", cfg, seed=1, team_kicks=7)
+    assert isinstance(planner, DarpPlanner) and planner.team_kicks == 7
+    assert make_planner("darp", cfg).team_kicks == 0  # type: ignore[attr-defined]
+    with pytest.raises(TypeError, match="bogus"):
+        make_planner("greedy", cfg, bogus=1)
 
 
 def test_team_kicks_is_validated() -> None:
