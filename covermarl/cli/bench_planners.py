@@ -13,7 +13,9 @@ Each planner plays `--episodes` episodes on a 1-env core (odd env seeds, as eval
 uses; `covermarl evaluate` gives the full report) and the command prints, per map and
 planner, the wall-clock seconds per episode (planning and env steps together), coverage,
 the process CPU seconds (`time.process_time`: what a shared machine's load does not
-inflate), steps to 100%, the makespan / lower-bound ratio and the process's peak resident
+inflate), steps to 100%, the makespan / lower-bound ratio (count bound ceil((F - k) / k),
+and the map bound `covermarl.planners.map_lower_bound` of each episode's map and starts,
+computed outside the timings) and the process's peak resident
 memory so far (`resource.getrusage`, MB: run one map and planner per command for that
 planner's own peak). A benchmark, not a test: figures depend on the machine, which the output names.
 """
@@ -34,6 +36,7 @@ import numpy as np
 
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
+from covermarl.evaluation.metrics import map_bound_steps
 from covermarl.evaluation.seeds import eval_seeds
 from covermarl.planners import PLANNERS, make_planner, makespan_lower_bound
 from covermarl.planners.maps import block_layout, room_layout, warehouse_layout
@@ -78,6 +81,7 @@ def play(
     t0, c0 = time.perf_counter(), time.process_time()
     obs = core.reset([env_seed])
     w = core.world
+    static, starts = w.static[0].copy(), w.agent_pos[0].copy()
     full = 0 if w.covered[0] == w.free_cells[0] else None
     horizon = cfg.max_steps if max_steps is None else min(cfg.max_steps, max_steps)
     for t in range(horizon):
@@ -93,6 +97,7 @@ def play(
         "coverage_pct": 100.0 * int(w.covered[0]) / free,
         "steps_to_100": full,
         "lower_bound_steps": makespan_lower_bound(free, cfg.n_agents),
+        "map_bound_steps": map_bound_steps(static, starts),
     }
 
 
@@ -123,6 +128,12 @@ def bench_map(
         ]
         done = [e for e in eps if e["steps_to_100"] is not None]
         ratios = [e["steps_to_100"] / max(e["lower_bound_steps"], 1) for e in done]
+        map_ratios = [
+            e["steps_to_100"] / max(e["map_bound_steps"], 1)
+            for e in done
+            if e["map_bound_steps"] is not None
+        ]
+        map_bounds = [e["map_bound_steps"] for e in eps if e["map_bound_steps"] is not None]
         rows.append(
             {
                 "map": name,
@@ -135,6 +146,8 @@ def bench_map(
                 "steps_to_100": float(np.mean([e["steps_to_100"] for e in done])) if done else None,
                 "lower_bound_steps": float(np.mean([e["lower_bound_steps"] for e in eps])),
                 "makespan_ratio": float(np.mean(ratios)) if ratios else None,
+                "map_bound_steps": float(np.mean(map_bounds)) if map_bounds else None,
+                "map_makespan_ratio": float(np.mean(map_ratios)) if map_ratios else None,
                 "censored": len(eps) - len(done),
                 "peak_rss_mb": peak_rss_mb(),
             }
@@ -178,15 +191,17 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"machine: {machine}")
     head = ("map", "planner", "s/episode", "CPU s/episode", "coverage %", "steps to 100%",
-            "bound", "ratio", "peak RSS MB")  # fmt: skip
+            "bound", "ratio", "map bound", "map ratio", "peak RSS MB")  # fmt: skip
     print("  ".join(f"{h:>13}" for h in head))
     for r in rows:
         s100 = "-" if r["steps_to_100"] is None else f"{r['steps_to_100']:.1f}"
         ratio = "-" if r["makespan_ratio"] is None else f"{r['makespan_ratio']:.3f}"
+        mb = "-" if r["map_bound_steps"] is None else f"{r['map_bound_steps']:.1f}"
+        mratio = "-" if r["map_makespan_ratio"] is None else f"{r['map_makespan_ratio']:.3f}"
         cells = (
             r["map"], r["planner"], f"{r['seconds_per_episode']:.2f}",
             f"{r['cpu_seconds_per_episode']:.2f}",
-            f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio,
+            f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio, mb, mratio,
             f"{r['peak_rss_mb']:.0f}",
         )  # fmt: skip
         print("  ".join(f"{c:>13}" for c in cells))

@@ -58,6 +58,13 @@ EPISODE_FIELDS: dict[str, tuple[type, ...]] = {
 }
 """Keys of every object of `episodes` and their allowed JSON types."""
 
+OPTIONAL_FIELDS: dict[str, tuple[type, ...]] = {
+    "map_bound_steps": (int, type(None)),
+    "map_makespan_ratio": (int, float, type(None)),
+}
+"""Episode keys (and summary entries) added after schema version 1 was fixed: checked when
+present, so reports written before them stay valid."""
+
 
 class ReportSchemaError(CovermarlError, ValueError):
     """An evaluation report does not have the documented structure."""
@@ -73,6 +80,7 @@ def _run_batch(
     cfg, w = core.config, core.world
     padded = [*seeds, *([seeds[-1]] * (e - n))]
     obs = core.reset(padded)
+    map_bounds = [M.map_bound_steps(w.static[i], w.agent_pos[i]) for i in range(n)]
     covered = [w.covered.copy()]  # list of (E,) after each step
     steps: dict[str, list[np.ndarray]] = {
         k: [] for k in ("moved", "collided", "near_obstacle", "energy", "depleted", "terms")
@@ -119,6 +127,7 @@ def _run_batch(
                 visits=w.visits[i].copy() if record_visits else None,
                 static=w.static[i].copy() if record_visits else None,
                 term_names=core.reward_terms,
+                map_bound=map_bounds[i],
             )
         )
     return out
@@ -245,8 +254,10 @@ def validate_report(obj: Any) -> None:
     for i, ep in enumerate(eps):
         if not isinstance(ep, dict):
             _fail(f"episodes[{i}]", "expected an object")
-        for key, types in EPISODE_FIELDS.items():
+        for key, types in {**EPISODE_FIELDS, **OPTIONAL_FIELDS}.items():
             if key not in ep:
+                if key in OPTIONAL_FIELDS:
+                    continue
                 _fail(f"episodes[{i}]", f"missing key {key!r}")
             v = ep[key]
             ok = isinstance(v, types) and (bool in types or not isinstance(v, bool))
@@ -259,6 +270,8 @@ def validate_report(obj: Any) -> None:
     for key in M.SUMMARY_METRICS:
         entry = summary.get(key)
         where = f"summary.{key}"
+        if entry is None and key in OPTIONAL_FIELDS:
+            continue
         if not isinstance(entry, dict):
             _fail(where, "missing or not an object")
         if not _is_num(entry.get("mean"), nullable=True):
@@ -341,6 +354,9 @@ def _fmt_entry(entry: dict[str, Any], digits: int = 1) -> str:
     return f"{mean:.{digits}f} ±{(high - low) / 2:.{digits}f}"
 
 
+_MISSING = {"mean": None, "ci95": [None, None], "n": 0, "censored": 0}  # a report older than a key
+
+
 def format_table(reports: Sequence[dict[str, Any]]) -> str:
     """A plain aligned table: mean ± CI half width per policy; makespans add
     `[censored/episodes]` when some episodes did not reach the level."""
@@ -351,6 +367,8 @@ def format_table(reports: Sequence[dict[str, Any]]) -> str:
         ("steps to 100%", "steps_to_100", 1),
         ("bound", "lower_bound_steps", 1),
         ("makespan/bound", "makespan_ratio", 3),
+        ("map bound", "map_bound_steps", 1),
+        ("makespan/map bound", "map_makespan_ratio", 3),
         ("overlap", "overlap_ratio", 3),
         ("collisions", "collisions", 2),
         ("return", "return", 1),
@@ -359,7 +377,7 @@ def format_table(reports: Sequence[dict[str, Any]]) -> str:
     for rep in reports:
         row = [rep["policy"]]
         for _, key, digits in cols:
-            entry = rep["summary"][key]
+            entry = rep["summary"].get(key, _MISSING)
             cell = _fmt_entry(entry, digits)
             if entry["censored"]:
                 cell += f" [{entry['censored']}/{rep['n_episodes']} cens.]"
@@ -377,6 +395,7 @@ MARKDOWN_COLUMNS = (
     ("steps to 100%", "steps_to_100", 1),
     ("overlap ratio", "overlap_ratio", 3),
     ("makespan / bound", "makespan_ratio", 3),
+    ("makespan / map bound", "map_makespan_ratio", 3),
 )
 """(header, summary key, decimals) of `format_markdown`'s columns."""
 
@@ -400,7 +419,8 @@ def format_markdown(
     head = ["policy", *(c[0] for c in columns)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for rep in reports:
-        cells = [cell(rep["summary"][key], d, rep["n_episodes"]) for _, key, d in columns]
+        summary = rep["summary"]
+        cells = [cell(summary.get(key, _MISSING), d, rep["n_episodes"]) for _, key, d in columns]
         lines.append("| " + " | ".join([rep["policy"], *cells]) + " |")
     return "\n".join(lines)
 

@@ -10,6 +10,9 @@ Definitions (all documented in docs/evaluation.md):
 - lower bound = ceil((free - k) / k): each agent covers at most one new cell per step and the
   k start cells are covered at reset (`covermarl.planners.makespan_lower_bound`).
   makespan ratio = steps_to_100 / lower bound (1 when the bound is 0; None when censored).
+  map bound = `covermarl.planners.map_lower_bound` of the episode's map and start cells (the
+  count bound, tightened by distance layers, cell colours and dead ends; None when a free cell
+  cannot be reached); map makespan ratio = steps_to_100 / map bound.
 - overlap ratio = revisits / successful moves, a revisit being a successful move into a cell
   with V_tot >= 1; 0 when no agent moved.
 - collisions / near_obstacle = counts of -10 / -1 collision-term events over agents and steps;
@@ -29,7 +32,7 @@ import numpy as np
 
 from covermarl.env.types import REWARD_TERMS
 from covermarl.evaluation.stats import mean_ci, mean_ci_columns, none_if_nan
-from covermarl.planners.darp import makespan_lower_bound
+from covermarl.planners.bounds import makespan_lower_bound, map_lower_bound
 
 THRESHOLDS = (90, 95, 100)
 """Coverage levels (%) whose makespan is reported as `steps_to_<X>`."""
@@ -53,6 +56,8 @@ SUMMARY_METRICS = (
     "lower_bound_steps",
     "makespan_ratio",
     *TERM_METRICS,
+    "map_bound_steps",
+    "map_makespan_ratio",
     "length",
 )
 """Keys of `summary` that hold `{"mean", "ci95", "n"}` (makespans add `censored`)."""
@@ -67,6 +72,8 @@ class Trajectory:
     `StepResult` fields of this env. reward_terms (T,k,n) float named by `term_names` (the
     paper's four, `REWARD_TERMS`, then any `EnvConfig.extra_rewards`).
     visits (H,W) int and static (H,W) bool: the final V_tot map and obstacles (optional).
+    map_bound: `map_bound_steps` of the episode's map and starts (None: not computed, or a
+    free cell no start reaches).
     """
 
     seed: int
@@ -84,6 +91,7 @@ class Trajectory:
     visits: np.ndarray | None = None
     static: np.ndarray | None = None
     term_names: tuple[str, ...] = REWARD_TERMS
+    map_bound: int | None = None
 
     def __post_init__(self) -> None:
         t = self.length
@@ -157,6 +165,18 @@ def lower_bound_steps(free_cells: int, n_agents: int) -> int:
     return makespan_lower_bound(free_cells, n_agents)
 
 
+def map_bound_steps(static: np.ndarray, starts: np.ndarray) -> int | None:
+    """`map_lower_bound(~static, starts).steps` for static (H,W) bool obstacles and starts
+    (k,2); None when some free cell is unreachable from every start (100% is impossible)."""
+    free = ~np.asarray(static, dtype=bool)
+    try:
+        return map_lower_bound(free, starts).steps
+    except ValueError as err:
+        if "unreachable" in str(err):
+            return None
+        raise
+
+
 def revisits(traj: Trajectory) -> int:
     """Successful moves into a cell with V_tot >= 1.
 
@@ -200,6 +220,9 @@ def episode_metrics(traj: Trajectory) -> dict[str, Any]:
     out["lower_bound_steps"] = lb
     s100 = out["steps_to_100"]
     out["makespan_ratio"] = None if s100 is None else (s100 / lb if lb else 1.0)
+    mb = traj.map_bound
+    out["map_bound_steps"] = mb
+    out["map_makespan_ratio"] = None if s100 is None or mb is None else (s100 / mb if mb else 1.0)
     out["moves"] = int(traj.moved.sum())
     out["revisits"] = revisits(traj)
     out["overlap_ratio"] = overlap_ratio(traj)

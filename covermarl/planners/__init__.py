@@ -16,7 +16,8 @@ from __future__ import annotations
 from typing import Any
 
 from covermarl.env.config import EnvConfig
-from covermarl.planners.darp import DarpPlanner, darp_plan, darp_regions, makespan_lower_bound
+from covermarl.planners.bounds import MakespanBound, makespan_lower_bound, map_lower_bound
+from covermarl.planners.darp import DarpPlanner, darp_plan, darp_regions
 from covermarl.planners.frontier import FrontierPlanner
 from covermarl.planners.greedy import GreedyPlanner
 from covermarl.planners.random import RandomPlanner
@@ -49,10 +50,12 @@ __all__ = [
     "DarpPlanner",
     "FrontierPlanner",
     "GreedyPlanner",
+    "MakespanBound",
     "RandomPlanner",
     "darp_plan",
     "darp_regions",
     "make_planner",
     "makespan_lower_bound",
+    "map_lower_bound",
     "stc_path",
 ]

@@ -49,8 +49,8 @@ agent whose path is done falls back to the greedy behaviour: it heads for the ne
 uncovered free cell no other agent targets (de-conflicted as in greedy), so it helps with
 cells left in other regions; with none left it NoOps (giving room to dynamic obstacles).
 
-Makespan lower bound for any planner: ceil((F - k) / k) steps for F free cells (the k start
-cells are covered at reset and each step covers at most k cells).
+Makespan lower bounds for any planner (ceil((F - k) / k) and the map-aware ones) are in
+`covermarl.planners.bounds`.
 """
 
 from __future__ import annotations
@@ -79,13 +79,6 @@ from covermarl.planners.team_paths import improve_team_paths
 _NEIGHBOURS_4 = ndimage.generate_binary_structure(2, 1)
 _PATIENCE = 2  # steps an agent waits for a blocked path cell before deferring it
 _LARGE = 2000  # free cells above which darp_plan runs at most one path-aware round
-
-
-def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
-    """ceil((free_cells - k) / k): steps any team of k needs to cover every free cell."""
-    if n_agents < 1:
-        raise ValueError(f"n_agents must be >= 1, got {n_agents}")
-    return max(0, math.ceil((free_cells - n_agents) / n_agents))
 
 
 def _hand_over_orphans(assign: np.ndarray, free: np.ndarray, starts: np.ndarray) -> np.ndarray:
