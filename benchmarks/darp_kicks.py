@@ -3,8 +3,9 @@ of `covermarl bench planners`, same episodes, one table.
 
     python benchmarks/darp_kicks.py --maps rooms,blocks --kicks 0,40 --episodes 50
 
-`covermarl bench planners` builds every planner with its defaults; this script passes each
-`--kicks` value to `DarpPlanner` and reuses the bench's episodes and row figures.
+`covermarl bench planners --planner-option darp.team_kicks=K` runs one K per command; this
+script passes each `--kicks` value to `DarpPlanner` (`bench_map(..., options=)`) and puts them
+in one table, with the bench's episodes and row figures.
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ Maps (no downloads, built in code):
   agents.
 
 Each planner plays `--episodes` episodes on a 1-env core (odd env seeds, as evaluation
-uses; `covermarl evaluate` gives the full report) and the command prints, per map and
+uses; `covermarl evaluate` gives the full report), built with the options of its class that
+`--planner-option PLANNER.KEY=VALUE` sets (e.g. `darp.team_kicks=40`; the row's planner is
+then `darp[team_kicks=40]`), and the command prints, per map and
 planner, the wall-clock seconds per episode (planning and env steps together), coverage,
 the process CPU seconds (`time.process_time`: what a shared machine's load does not
 inflate), steps to 100%, the makespan / lower-bound ratio and the process's peak resident
@@ -32,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from covermarl.cli.policies import planner_label, planner_options
 from covermarl.env.config import EnvConfig
 from covermarl.env.core import CoverageCore
 from covermarl.evaluation.seeds import eval_seeds
@@ -113,7 +116,9 @@ def bench_map(
 ) -> list[dict[str, Any]]:
     """One row per planner: seconds per episode and coverage figures on map `name`
     (episode i: env seed `eval_seeds(seed, episodes)[i]`, odd as every evaluation seed;
-    episodes cut at `max_steps` when given; `options` to every planner's class)."""
+    episodes cut at `max_steps` when given; `options` to every planner's class, recorded in
+    the row's `planner_options`, and the row's `planner` is `planner_label(planner,
+    options)`, e.g. `darp[team_kicks=40]`)."""
     rows = []
     env_seeds = eval_seeds(seed, episodes)
     for planner in planners:
@@ -126,7 +131,8 @@ def bench_map(
         rows.append(
             {
                 "map": name,
-                "planner": planner,
+                "planner": planner_label(planner, options),
+                "planner_options": dict(options or {}),
                 "episodes": episodes,
                 "seconds_per_episode": float(np.mean([e["seconds"] for e in eps])),
                 "seconds_max": float(np.max([e["seconds"] for e in eps])),
@@ -152,6 +158,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-steps", type=int, default=None, help="cut each episode after so many steps"
     )
+    parser.add_argument(
+        "--planner-option",
+        action="append",
+        default=[],
+        metavar="PLANNER.KEY=VALUE",
+        help="a keyword option of a --planners planner's class, value as YAML, e.g. "
+        "darp.team_kicks=40 (repeatable; each planner gets only its own options)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -169,9 +183,14 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit("covermarl bench planners: --episodes must be >= 1")
     if args.max_steps is not None and args.max_steps < 1:
         raise SystemExit("covermarl bench planners: --max-steps must be >= 1")
+    # checked (values too) before any episode; PlannerOptionError exits with status 2
+    options = planner_options(
+        args.planner_option, planners, map_config(maps[0]), used_flag="--planners"
+    )
     rows = []
     for m in maps:
-        rows += bench_map(m, planners, args.episodes, args.seed, args.max_steps)
+        for p in planners:
+            rows += bench_map(m, [p], args.episodes, args.seed, args.max_steps, options.get(p))
     machine = f"{platform.machine()} {platform.processor() or ''}, {os.cpu_count()} CPUs".strip()
     if args.json:
         print(json.dumps({"machine": machine, "rows": rows}, indent=1))
@@ -179,7 +198,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"machine: {machine}")
     head = ("map", "planner", "s/episode", "CPU s/episode", "coverage %", "steps to 100%",
             "bound", "ratio", "peak RSS MB")  # fmt: skip
-    print("  ".join(f"{h:>13}" for h in head))
+    # the planner column widens for labels with options, e.g. darp[team_kicks=40]
+    wide = max([13, *(len(r["planner"]) for r in rows)])
+    widths = [13, wide, *([13] * (len(head) - 2))]
+    print("  ".join(f"{h:>{n}}" for h, n in zip(head, widths, strict=True)))
     for r in rows:
         s100 = "-" if r["steps_to_100"] is None else f"{r['steps_to_100']:.1f}"
         ratio = "-" if r["makespan_ratio"] is None else f"{r['makespan_ratio']:.3f}"
@@ -189,5 +211,5 @@ def run(args: argparse.Namespace) -> int:
             f"{r['coverage_pct']:.2f}", s100, f"{r['lower_bound_steps']:.0f}", ratio,
             f"{r['peak_rss_mb']:.0f}",
         )  # fmt: skip
-        print("  ".join(f"{c:>13}" for c in cells))
+        print("  ".join(f"{c:>{n}}" for c, n in zip(cells, widths, strict=True)))
     return 0

@@ -74,11 +74,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override an env config field, e.g. --set max_steps=400 (repeatable)",
     )
+    parser.add_argument(
+        "--planner-option",
+        action="append",
+        default=[],
+        metavar="PLANNER.KEY=VALUE",
+        help="a keyword option of a --policy planner's class, value as YAML, e.g. "
+        "--planner-option darp.team_kicks=40 (repeatable; applies to every --policy of that "
+        "planner, whose report is then named darp[team_kicks=40])",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     """`covermarl evaluate`: evaluate each `--policy` on the same held-out episodes."""
-    from covermarl.cli.policies import PolicySpecError, resolve_policy
+    from covermarl.cli.policies import (
+        PolicySpecError,
+        planner_label,
+        planner_options,
+        resolve_policy,
+    )
 
     # output paths first: a bad one must not cost the whole evaluation
     if args.json:
@@ -94,6 +108,7 @@ def run(args: argparse.Namespace) -> int:
             if {o.split("=", 1)[0].strip() for o in args.set} & {"map_file", "cell_size_m"}:
                 fields["layout"] = None  # read the new map file
             env_config = EnvConfig.from_dict(fields)
+        options = planner_options(args.planner_option, args.policy, env_config)
         layouts: list[tuple[str | None, EnvConfig]] = [(None, env_config)]
         if args.layouts:
             layouts = [(n, c) for n, c in layout_configs(args.layouts, env_config)]
@@ -101,10 +116,12 @@ def run(args: argparse.Namespace) -> int:
         for layout, cfg in layouts:
             seen: dict[str, int] = {}
             for spec in args.policy:
+                opts = options.get(spec)
                 policy = resolve_policy(
-                    spec, cfg, seed=args.seed, device=args.device, sample=args.sample
+                    spec, cfg, seed=args.seed, device=args.device, sample=args.sample, options=opts
                 )
-                label = f"{spec}:sampled" if policy.name.endswith(":sampled") else spec
+                base = planner_label(spec, opts)
+                label = f"{base}:sampled" if policy.name.endswith(":sampled") else base
                 seen[label] = seen.get(label, 0) + 1
                 name = label if seen[label] == 1 else f"{label}#{seen[label]}"
                 if layout is not None:
@@ -120,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
                     policy_name=name,
                     record_visits=args.plots is not None,
                 )
+                if opts:
+                    rep["planner_options"] = dict(opts)
                 if layout is not None:
                     rep["layout"] = cfg.map_file
                 print(

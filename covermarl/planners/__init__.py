@@ -8,11 +8,13 @@
 | `darp` | `darp.py`, `stc.py`, `team_paths.py` | full static map, starts; DARP + STC paths |
 
 Every planner keeps per-env state, resets it where `obs.first` is True, and only returns
-actions its mask allows. `make_planner(name, env_config, seed)` builds one by name.
+actions its mask allows. `make_planner(name, env_config, seed, **options)` builds one by name;
+`planner_option_names(name)` lists the keyword options its class takes.
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 from covermarl.env.config import EnvConfig
@@ -32,6 +34,16 @@ _CLASSES: dict[str, type] = {
     "frontier": FrontierPlanner,
     "darp": DarpPlanner,
 }
+
+
+def planner_option_names(name: str) -> tuple[str, ...]:
+    """The keyword options the class of planner `name` takes (what `make_planner` passes on):
+    its `__init__` parameters other than `env_config` and `seed`, in signature order. Unknown
+    names raise ValueError listing the planners."""
+    if name not in _CLASSES:
+        raise ValueError(f"unknown planner {name!r}; planners: {', '.join(PLANNERS)}")
+    params = inspect.signature(_CLASSES[name]).parameters  # the class's: __init__ minus self
+    return tuple(p for p in params if p not in ("env_config", "seed"))
 
 
 def make_planner(name: str, env_config: EnvConfig, seed: int = 0, **options: Any) -> Policy:
@@ -54,5 +66,6 @@ __all__ = [
     "darp_regions",
     "make_planner",
     "makespan_lower_bound",
+    "planner_option_names",
     "stc_path",
 ]

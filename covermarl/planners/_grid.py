@@ -8,6 +8,9 @@ per-env planner over a batch. The distances and target matching they read are
 
 from __future__ import annotations
 
+import math
+import numbers
+
 import numpy as np
 
 from covermarl.env.config import EnvConfig
@@ -35,6 +38,8 @@ __all__ = [
     "all_pairs_distances",
     "assign_targets",
     "bfs_path",
+    "check_int_option",
+    "check_number_option",
     "detour_rows",
     "dilate_unknown",
     "distances_from",
@@ -291,6 +296,26 @@ def dilate_unknown(known: np.ndarray) -> np.ndarray:
     near[:, 1:] |= unknown[:, :-1]
     near[:, :-1] |= unknown[:, 1:]
     return known & near
+
+
+def check_int_option(name: str, value: object, minimum: int) -> int:
+    """`value` as an int; ValueError naming option `name` unless it is an integer (not a bool
+    or a float: 2.5 kicks must not quietly become 2) of at least `minimum`."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value}")
+    return int(value)
+
+
+def check_number_option(name: str, value: object, minimum: float) -> float:
+    """`value` as a float; ValueError naming option `name` unless it is a finite real number
+    (not a bool) of at least `minimum`."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a number >= {minimum}, got {value!r}")
+    if not math.isfinite(float(value)) or value < minimum:
+        raise ValueError(f"{name} must be a finite number >= {minimum}, got {value}")
+    return float(value)
 
 
 class BatchPlanner:

@@ -67,6 +67,7 @@ from covermarl.planners._grid import (
     BatchPlanner,
     Distances,
     agent_cells,
+    check_int_option,
     detour_rows,
     distances_from,
     dynamic_cells,
@@ -478,18 +479,10 @@ class DarpPlanner(BatchPlanner):
         team_kicks: int = 0,
     ) -> None:
         super().__init__(env_config, seed)
-        if iterations < 1:
-            raise ValueError(f"iterations must be >= 1, got {iterations}")
-        if rebalance_rounds < 0:
-            raise ValueError(f"rebalance_rounds must be >= 0, got {rebalance_rounds}")
-        if team_moves < 0:
-            raise ValueError(f"team_moves must be >= 0, got {team_moves}")
-        if team_kicks < 0:
-            raise ValueError(f"team_kicks must be >= 0, got {team_kicks}")
-        self.iterations = int(iterations)
-        self.rebalance_rounds = int(rebalance_rounds)
-        self.team_moves = int(team_moves)
-        self.team_kicks = int(team_kicks)
+        self.iterations = check_int_option("iterations", iterations, 1)
+        self.rebalance_rounds = check_int_option("rebalance_rounds", rebalance_rounds, 0)
+        self.team_moves = check_int_option("team_moves", team_moves, 0)
+        self.team_kicks = check_int_option("team_kicks", team_kicks, 0)
         self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []

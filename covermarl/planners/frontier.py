@@ -20,7 +20,14 @@ import numpy as np
 
 from covermarl.env.config import EnvConfig
 from covermarl.env.types import Observation, World
-from covermarl.planners._grid import Distances, dilate_unknown, dynamic_cells, match_targets
+from covermarl.planners._grid import (
+    Distances,
+    check_int_option,
+    check_number_option,
+    dilate_unknown,
+    dynamic_cells,
+    match_targets,
+)
 from covermarl.planners.greedy import GreedyPlanner
 
 
@@ -40,12 +47,8 @@ class FrontierPlanner(GreedyPlanner):
     ) -> None:
         super().__init__(env_config, seed)
         r = env_config.window // 2 if spread_radius is None else spread_radius
-        if r < 0 or spread_weight < 0:
-            raise ValueError(
-                f"spread_radius and spread_weight must be >= 0, got {r} and {spread_weight}"
-            )
-        self.spread_radius = int(r)
-        self.spread_weight = float(spread_weight)
+        self.spread_radius = check_int_option("spread_radius", r, 0)
+        self.spread_weight = check_number_option("spread_weight", spread_weight, 0.0)
         h, w = env_config.height, env_config.width
         self._known = np.zeros((0, h, w), dtype=bool)
 
