@@ -62,13 +62,21 @@ def distances_from(passable: np.ndarray, sources: Sequence[int] | np.ndarray) ->
     src = np.asarray(sources, dtype=np.int64).reshape(-1)
     open_ = passable.copy()
     open_.ravel()[src] = True
-    d = csgraph.shortest_path(
-        grid_graph(open_), method="D", directed=False, unweighted=True, indices=src
-    )
-    d = np.atleast_2d(d)
-    d[:, ~open_.ravel()] = np.inf
-    d[np.arange(src.size), src] = 0
-    return np.where(np.isinf(d), UNREACHABLE, d).astype(np.int32)
+    graph = grid_graph(open_)
+    out = np.empty((src.size, open_.size), dtype=np.int32)
+    # a few sources at a time: scipy returns float64 rows, 8 bytes a cell, twice the int32
+    # result (100 sources on 256 x 256: 50 MB a copy instead of 8)
+    per = max(1, (1 << 20) // max(open_.size, 1))
+    for lo in range(0, src.size, per):
+        d = csgraph.shortest_path(
+            graph, method="D", directed=False, unweighted=True, indices=src[lo : lo + per]
+        )
+        d = np.atleast_2d(d)
+        d[:, ~open_.ravel()] = np.inf
+        d[np.arange(d.shape[0]), src[lo : lo + per]] = 0
+        d[np.isinf(d)] = UNREACHABLE
+        out[lo : lo + per] = d
+    return out
 
 
 def all_pairs_distances(passable: np.ndarray) -> np.ndarray:

@@ -250,6 +250,17 @@ def _balance_chains(out: np.ndarray, starts: np.ndarray, max_chains: int) -> np.
     return out
 
 
+def _biased_nearest(dist: np.ndarray, bias: np.ndarray, chunk: int = 1 << 14) -> np.ndarray:
+    """(N,) argmin over agents of dist (k,N) + bias (k,) (ties: the lowest index), a chunk of
+    cells at a time: the float64 sum is never held for the whole map (100 agents on 256 x 256:
+    50 MB a copy). Obstacle cells get some index; the caller overwrites them."""
+    out = np.empty(dist.shape[1], dtype=np.int64)
+    for lo in range(0, dist.shape[1], chunk):
+        part = dist[:, lo : lo + chunk].astype(np.float64)
+        out[lo : lo + chunk] = np.argmin(part + bias[:, None], axis=0)
+    return out
+
+
 def darp_regions(
     static: np.ndarray, starts: np.ndarray, iterations: int = 100, refine_moves: int = 400
 ) -> np.ndarray:
@@ -274,13 +285,11 @@ def darp_regions(
         raise ValueError("some free cells cannot be reached from any agent's start")
     n_free = int(free.sum())
     fair = n_free / k
-    base = dist.astype(np.float64)
-    base[:, ~free.ravel()] = np.inf
     bias = np.zeros(k)
     best: np.ndarray | None = None
     best_key = (np.inf, np.inf)
     for it in range(iterations):
-        assign = np.argmin(base + bias[:, None], axis=0).reshape(h, w)  # ties: lowest index
+        assign = _biased_nearest(dist, bias).reshape(h, w)
         assign[starts[:, 0], starts[:, 1]] = np.arange(k)
         assign[static] = -1
         out = _hand_over_orphans(assign, free, starts)
