@@ -28,7 +28,8 @@ cells, evened out by passing cells along chains of adjacent regions, `_balance_c
 every STC path visits each cell once; the plan with the shorter longest path is kept. Finally
 `hand_over_tails` gives the tail of the longest path to an agent that can finish it sooner,
 while that shortens the longest path (starts that box a region in, an uneven division).
-Last, on maps of up to 2,000 free cells, `covermarl.planners.team_paths.improve_team_paths`
+Last, on maps of up to `team_max_cells` free cells (4,096 by default: the pass holds the
+N^2 int32 distances, 64 MB there), `covermarl.planners.team_paths.improve_team_paths`
 improves all paths jointly, across region borders (a min-max local search: segments such as
 a room move between paths, tails are exchanged), which is what odd-sized rooms behind 1-cell
 doors and dead-end corridors need: a division of the cells alone cannot tell which room a
@@ -467,7 +468,8 @@ class DarpPlanner(BatchPlanner):
     rebalance_rounds: path-aware rounds of `darp_plan`; team_moves: at most so many moves of
     the joint path search (0: none) per descent; team_kicks: perturbation rounds of the
     iterated joint search (0, the default: plain local search; 40 suits room maps; drawn from
-    a fixed seed, so a plan depends only on the map and the starts)."""
+    a fixed seed, so a plan depends only on the map and the starts); team_max_cells: maps of
+    more free cells skip the joint search (it holds N^2 int32 distances)."""
 
     name = "darp"
 
@@ -479,12 +481,14 @@ class DarpPlanner(BatchPlanner):
         rebalance_rounds: int = 3,
         team_moves: int = 300,
         team_kicks: int = 0,
+        team_max_cells: int = 4096,
     ) -> None:
         super().__init__(env_config, seed)
         self.iterations = check_int_option("iterations", iterations, 1)
         self.rebalance_rounds = check_int_option("rebalance_rounds", rebalance_rounds, 0)
         self.team_moves = check_int_option("team_moves", team_moves, 0)
         self.team_kicks = check_int_option("team_kicks", team_kicks, 0)
+        self.team_max_cells = check_int_option("team_max_cells", team_max_cells, 0)
         self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
@@ -514,7 +518,11 @@ class DarpPlanner(BatchPlanner):
         paths = hand_over_tails(static, paths)
         if self.team_moves:
             paths = improve_team_paths(
-                static, paths, max_moves=self.team_moves, kicks=self.team_kicks
+                static,
+                paths,
+                max_moves=self.team_moves,
+                kicks=self.team_kicks,
+                max_cells=self.team_max_cells,
             )
         w = static.shape[1]
         self._regions[e] = regions

@@ -37,7 +37,7 @@ The plan whose longest order is shortest among those seen is returned, so the re
 never longer than the input. Deterministic (ties: the lowest position, then the first
 candidate).
 
-Memory: the all-pairs distances of the N free cells, N^2 int32 (16 MB at 2,000 cells);
+Memory: the all-pairs distances of the N free cells, N^2 int32 (64 MB at 4,096 cells);
 maps above `max_cells` free cells are returned unchanged.
 """
 
@@ -399,7 +399,7 @@ def improve_team_paths(
     max_moves: int = 300,
     seg_max: int = 20,
     radius: int = 1,
-    max_cells: int = 2000,
+    max_cells: int = 4096,
     kicks: int = 0,
     seed: int = 0,
 ) -> list[list[Cell]]:

@@ -166,6 +166,26 @@ def test_planner_exposes_regions_and_paths() -> None:
         planner.regions(2)
 
 
+def test_team_max_cells_bounds_the_joint_search() -> None:
+    # the joint search runs on maps of at most team_max_cells free cells; above, the
+    # executed paths are DARP's after tail hand-over, as they were
+    cfg = EnvConfig(height=8, width=8, n_static_obstacles=8, n_agents=3)
+    core = CoverageCore(cfg, 1)
+    obs = core.reset(6)
+    static, starts = core.world.static[0], core.world.agent_pos[0]
+    free = int((~static).sum())
+    plain = hand_over_tails(static, darp_plan(static, starts)[1])
+    for limit, joint in ((free - 1, False), (free, True)):
+        planner = DarpPlanner(cfg, team_max_cells=limit)
+        planner.act(obs, core.world)
+        if joint:  # on this map the joint search shortens the longest path (21 -> 20 cells)
+            assert max(map(len, planner.paths(0))) < max(map(len, plain))
+        else:
+            assert planner.paths(0) == plain
+    with pytest.raises(ValueError, match="team_max_cells"):
+        DarpPlanner(cfg, team_max_cells=-1)
+
+
 def test_tail_hand_over_never_lengthens_and_keeps_coverage() -> None:
     for static, starts in random_maps(12, seed=9):
         _, paths = darp_plan(static, starts)
