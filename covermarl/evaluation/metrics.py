@@ -12,7 +12,8 @@ Definitions (all documented in docs/evaluation.md):
   makespan ratio = steps_to_100 / lower bound (1 when the bound is 0; None when censored).
   map bound = `covermarl.planners.map_lower_bound` of the episode's map and start cells (the
   count bound, tightened by distance layers, cell colours and dead ends; None when a free cell
-  cannot be reached); map makespan ratio = steps_to_100 / map bound.
+  cannot be reached, or above `MAP_BOUND_MAX_CELLS` free cells); map makespan ratio =
+  steps_to_100 / map bound.
 - overlap ratio = revisits / successful moves, a revisit being a successful move into a cell
   with V_tot >= 1; 0 when no agent moved.
 - collisions / near_obstacle = counts of -10 / -1 collision-term events over agents and steps;
@@ -165,10 +166,18 @@ def lower_bound_steps(free_cells: int, n_agents: int) -> int:
     return makespan_lower_bound(free_cells, n_agents)
 
 
+MAP_BOUND_MAX_CELLS = 16384
+"""Free cells above which `map_bound_steps` is not computed (the block-cut tree of a 63,000-cell
+map costs about 4 CPU s and 75 MB, per episode)."""
+
+
 def map_bound_steps(static: np.ndarray, starts: np.ndarray) -> int | None:
     """`map_lower_bound(~static, starts).steps` for static (H,W) bool obstacles and starts
-    (k,2); None when some free cell is unreachable from every start (100% is impossible)."""
+    (k,2); None when some free cell is unreachable from every start (100% is impossible) or
+    the map has more than `MAP_BOUND_MAX_CELLS` free cells."""
     free = ~np.asarray(static, dtype=bool)
+    if int(free.sum()) > MAP_BOUND_MAX_CELLS:
+        return None
     try:
         return map_lower_bound(free, starts).steps
     except ValueError as err:
