@@ -298,3 +298,36 @@ def test_cli_with_real_planners(tmp_path):
     assert [e["seed"] for e in random_rep["episodes"]] == [
         e["seed"] for e in greedy_rep["episodes"]
     ]
+
+
+def test_report_holds_the_map_bound_of_each_episode():
+    from covermarl.env.core import CoverageCore
+    from covermarl.planners import map_lower_bound
+
+    rep = evaluate_policy(SweepPolicy(), TINY.replace(max_steps=40), episodes=4, seed=3)
+    core = CoverageCore(TINY, 1, autoreset=False)
+    for ep in rep["episodes"]:
+        core.reset([ep["seed"]])
+        w = core.world
+        bound = map_lower_bound(~w.static[0], w.agent_pos[0]).steps
+        assert ep["map_bound_steps"] == bound >= ep["lower_bound_steps"]
+        s100 = ep["steps_to_100"]
+        assert ep["map_makespan_ratio"] == (None if s100 is None else s100 / bound)
+    assert rep["summary"]["map_bound_steps"]["n"] == 4
+
+
+def test_reports_without_the_map_bound_still_validate_and_print():
+    from covermarl.evaluation.evaluate import format_markdown, format_table
+
+    rep = evaluate_policy(RandomPolicy(), TINY, episodes=3, seed=2)
+    old = copy.deepcopy(rep)  # as written before the keys existed
+    for ep in old["episodes"]:
+        del ep["map_bound_steps"], ep["map_makespan_ratio"]
+    del old["summary"]["map_bound_steps"], old["summary"]["map_makespan_ratio"]
+    validate_report(old)
+    assert format_markdown([old]).splitlines()[-1].endswith("| – |")
+    assert "makespan/map bound" in format_table([old])
+    broken = copy.deepcopy(rep)
+    broken["episodes"][0]["map_bound_steps"] = "six"
+    with pytest.raises(ReportSchemaError, match=r"episodes\[0\]\.map_bound_steps"):
+        validate_report(broken)

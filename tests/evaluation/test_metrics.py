@@ -187,3 +187,14 @@ def test_revisits_agree_with_an_independent_count_on_a_real_episode():
     assert counted > 0  # a random walk revisits
     assert M.revisits(traj) == counted
     assert int((traj.reward_terms[..., 1] < 0).sum()) == counted
+
+
+def test_map_bound_steps_is_none_when_full_coverage_is_impossible_or_the_map_too_large():
+
+    static = np.array([[False, True, False], [False, True, False]])  # two halves
+    assert M.map_bound_steps(static, np.array([[0, 0]])) is None  # the right half: unreachable
+    assert M.map_bound_steps(static, np.array([[0, 0], [0, 2]])) == 1
+    big = np.zeros((1, M.MAP_BOUND_MAX_CELLS + 1), dtype=bool)
+    assert M.map_bound_steps(big, np.array([[0, 0]])) is None
+    with pytest.raises(ValueError, match="free cell"):
+        M.map_bound_steps(static, np.array([[0, 1]]))  # a start on an obstacle is a bug
