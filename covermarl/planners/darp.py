@@ -32,11 +32,21 @@ Last, on maps of up to 2,000 free cells, `covermarl.planners.team_paths.improve_
 improves all paths jointly, across region borders (a min-max local search: segments such as
 a room move between paths, tails are exchanged), which is what odd-sized rooms behind 1-cell
 doors and dead-end corridors need: a division of the cells alone cannot tell which room a
-path should end in. The local search can be iterated (`team_kicks` rounds, off by default: a
-random segment of the longest path moves to a path it would leave short, the search descends
-again, the best plan is kept), which leaves the local optima of room maps (`rooms` of `bench
-planners`: 1.297 -> 1.232 x the bound with 40 kicks, at 5x the planning CPU; nothing gained
-on the paper presets, benchmarks/darp_kicks.py). Everything is deterministic.
+path should end in. The same search also starts from a second plan that ignores the
+division (`team_split`, on by default; `team_paths.split_tour`): one covering tour of all
+free cells (nearest cell first) cut into k contiguous stretches, one per agent, the cuts and
+the agent of each stretch chosen so that the longest (walk from the start to the stretch +
+the stretch) is short; after both descents the plan with the shorter longest path (then
+the lower sum of squared lengths; ties: DARP's) is kept, so it is never longer than the DARP
+plan's descent. Tours follow
+rooms where regions cut them, and the better of two unrelated local optima is kept: on
+`rooms` of `bench planners` 1.297 -> 1.261 x the bound, 0.72 -> 0.98 CPU s per episode;
+skipped when the DARP plan already meets the lower bound (below). The local search can be
+iterated (`team_kicks` rounds, off by default; they start from the kept plan: a random
+segment of the longest path moves to a path it would leave short, the search descends
+again, the best plan is kept), which leaves the local optima of room maps (`rooms`: 1.261
+-> 1.211 x the bound with 40 kicks, 3.27 CPU s per episode; nothing gained on the paper
+presets, benchmarks/darp_kicks.py). Everything is deterministic.
 
 **Execution**: each agent's target is the first cell of its path not covered yet. While that
 cell is blocked (a dynamic obstacle on it, or, for an agent that could not move, no way to it
@@ -464,7 +474,8 @@ class DarpPlanner(BatchPlanner):
     rebalance_rounds: path-aware rounds of `darp_plan`; team_moves: at most so many moves of
     the joint path search (0: none) per descent; team_kicks: perturbation rounds of the
     iterated joint search (0, the default: plain local search; 40 suits room maps; drawn from
-    a fixed seed, so a plan depends only on the map and the starts)."""
+    a fixed seed, so a plan depends only on the map and the starts); team_split: also run the
+    joint search from the tour-splitting plan and keep the better (module docstring)."""
 
     name = "darp"
 
@@ -476,6 +487,7 @@ class DarpPlanner(BatchPlanner):
         rebalance_rounds: int = 3,
         team_moves: int = 300,
         team_kicks: int = 0,
+        team_split: bool = True,
     ) -> None:
         super().__init__(env_config, seed)
         if iterations < 1:
@@ -490,6 +502,7 @@ class DarpPlanner(BatchPlanner):
         self.rebalance_rounds = int(rebalance_rounds)
         self.team_moves = int(team_moves)
         self.team_kicks = int(team_kicks)
+        self.team_split = bool(team_split)
         self._dists: list[Distances] = []
         self._regions: list[np.ndarray] = []
         self._paths: list[list[list[Cell]]] = []
@@ -519,8 +532,9 @@ class DarpPlanner(BatchPlanner):
         paths = hand_over_tails(static, paths)
         if self.team_moves:
             paths = improve_team_paths(
-                static, paths, max_moves=self.team_moves, kicks=self.team_kicks
-            )
+                static, paths, max_moves=self.team_moves, kicks=self.team_kicks,
+                split=self.team_split,
+            )  # fmt: skip
         w = static.shape[1]
         self._regions[e] = regions
         self._paths[e] = paths

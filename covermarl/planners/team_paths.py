@@ -37,18 +37,36 @@ The plan whose longest order is shortest among those seen is returned, so the re
 never longer than the input. Deterministic (ties: the lowest position, then the first
 candidate).
 
+**Second plan: tour splitting** (`split=True` of `improve_team_paths`; Frederickson-style
+k-TSP splitting): one covering tour of all cells (`stc.nearest_order` from the first
+agent's start, read as a closed tour without the start cells) is cut into k contiguous
+stretches, one per agent, each walked from its nearer end (`split_tour`): the cuts come
+from a bisection on the longest (BFS steps from the agent's start to the stretch + the
+stretch's own steps), each candidate makespan checked by a greedy cut
+(`_greedy_cuts`: the agent that reaches farthest takes the next stretch) from 16 first
+cuts spread along the tour. Those orders get the same descent as the input's; the plan
+with the lower (longest, sum of squared) order costs is kept (ties: the input's), and the
+`kicks` then start from it. Stretches of a tour follow rooms, where regions of a division
+cut them, and two descents from unrelated plans end in different local optima: on room
+floors the kept plan is the split one about half the time. The split plan is skipped
+when the descended input already meets the bound ceil((N - k) / k) (nothing is shorter).
+With kicks = 0 the result is never longer than without the split plan; with kicks, never
+longer than the input's descent (the kicks start from another plan).
+
 Memory: the all-pairs distances of the N free cells, N^2 int32 (16 MB at 2,000 cells);
 maps above `max_cells` free cells are returned unchanged.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 from scipy.sparse import csgraph
 
 from covermarl.planners._distances import grid_graph
+from covermarl.planners.stc import nearest_order
 
 Cell = tuple[int, int]
 
@@ -393,6 +411,93 @@ def improve_orders(
     return best
 
 
+def _greedy_cuts(
+    approach: np.ndarray, cum: np.ndarray, first: int, m: int, limit: int
+) -> list[tuple[int, int, int]] | None:
+    """Cut positions first..first+m-1 of a doubled tour into segments that an agent each
+    walks in at most `limit` steps (from its start to the nearer end of the segment, then
+    along it): from the first position not cut yet, the unused agent that reaches farthest
+    takes the next segment (ties: the one whose start is farthest from the stretch still
+    to cut, so agents near it stay free; then the lowest index). approach (k, 2m): BFS
+    steps from each agent's start to each position; cum (2m,): steps along the tour from
+    position 0. Returns (agent, first position, last position) per segment, or None when
+    the k agents do not suffice."""
+    k = approach.shape[0]
+    free = np.ones(k, dtype=bool)
+    pos, end = first, first + m
+    out = []
+    while pos < end:
+        ahead = approach[:, pos:end]
+        cost = np.minimum(approach[:, pos : pos + 1], ahead) + (cum[pos:end] - cum[pos])
+        ok = (cost <= limit) & free[:, None]
+        can = ok.any(1)
+        if not can.any():
+            return None
+        reach = np.where(can, ok.shape[1] - 1 - np.argmax(ok[:, ::-1], axis=1), -1)
+        later = np.where(free, ahead.min(1), -1)
+        i = int(np.lexsort((np.arange(k), -later, -reach))[0])
+        out.append((i, pos, pos + int(reach[i])))
+        free[i] = False
+        pos += int(reach[i]) + 1
+    return out
+
+
+def split_tour(
+    d: np.ndarray, starts: np.ndarray, tour: np.ndarray, rotations: int = 16
+) -> list[np.ndarray]:
+    """The tour-splitting plan (module docstring): k orders, order i = `starts`[i] then one
+    contiguous stretch (or none) of the closed `tour` without the starts, walked from its
+    nearer end. d (N,N): distances; starts (k,): distinct cell ids; tour (N,): every cell id
+    once. The cuts come from a bisection on the longest order's cost, trying `rotations` evenly
+    spaced first cuts (and the one after the tour's longest hop) with `_greedy_cuts` (a
+    heuristic check: the smallest makespan it meets, not always the optimum).
+    Deterministic; together the orders hold every cell once."""
+    starts = np.asarray(starts, dtype=np.int64).ravel()
+    tour = np.asarray(tour, dtype=np.int64).ravel()
+    n, k = len(d), starts.size
+    if k < 1:
+        raise ValueError("split_tour needs at least one start")
+    if not np.array_equal(np.sort(tour), np.arange(n)):
+        raise ValueError(f"tour must hold each of the {n} cell ids once")
+    if np.unique(starts).size != k or starts.min() < 0 or starts.max() >= n:
+        raise ValueError(f"starts must be {k} distinct cell ids below {n}: {starts.tolist()}")
+    is_start = np.zeros(n, dtype=bool)
+    is_start[starts] = True
+    rest = tour[~is_start[tour]]
+    m = rest.size
+    orders = [starts[i : i + 1].copy() for i in range(k)]
+    if m == 0:
+        return orders
+    twice = np.r_[rest, rest]  # a stretch of the closed tour may wrap around
+    cum = np.r_[0, np.cumsum(d[twice[:-1], twice[1:]])].astype(np.int64)
+    approach = d[starts][:, twice].astype(np.int64)  # (k, 2m)
+    hops = d[rest, np.roll(rest, -1)]
+    firsts = sorted({int(x) for x in np.linspace(0, m, rotations, endpoint=False)}
+                    | {(int(np.argmax(hops)) + 1) % m})  # fmt: skip
+
+    def cut(limit: int) -> list[tuple[int, int, int]] | None:
+        for f in firsts:
+            found = _greedy_cuts(approach, cum, f, m, limit)
+            if found is not None:
+                return found
+        return None
+
+    hi = int(cum[m - 1] + approach[:, 0].min())  # one agent walks the tour from position 0
+    best, lo = cut(hi), 0
+    while lo < hi:
+        mid = (lo + hi) // 2
+        found = cut(mid)
+        if found is None:
+            lo = mid + 1
+        else:
+            hi, best = mid, found
+    assert best is not None
+    for i, a, b in best:
+        seg = twice[a : b + 1]
+        orders[i] = np.r_[starts[i], seg[::-1] if approach[i, b] < approach[i, a] else seg]
+    return orders
+
+
 def improve_team_paths(
     static: np.ndarray,
     paths: list[list[Cell]],
@@ -402,12 +507,15 @@ def improve_team_paths(
     max_cells: int = 2000,
     kicks: int = 0,
     seed: int = 0,
+    split: bool = False,
 ) -> list[list[Cell]]:
     """Coverage `paths` (one per agent, 4-neighbour steps, together every free cell of
     `static` (H,W)) improved jointly (module docstring). Each returned path starts where
     its input path does and walks 4-neighbour steps; together they cover every cell the
     input covered; the longest is never longer than the input's. Maps of more than
-    `max_cells` free cells are returned as they are (the N^2 distance table)."""
+    `max_cells` free cells are returned as they are (the N^2 distance table). split: also
+    descend from the tour-splitting plan (`split_tour`) and keep the better plan before
+    the kicks (module docstring; not when two paths start on one cell)."""
     static = np.asarray(static, dtype=bool)
     free = ~static
     if int(free.sum()) > max_cells or len(paths) < 1:
@@ -436,11 +544,30 @@ def improve_team_paths(
         mine = owner[uniq] == a
         orders.append(ids[np.sort(at[mine])])
     before = max(len(p) - 1 for p in paths)
-    better = improve_orders(orders, d, max_moves, seg_max, radius, kicks, seed)
+    if not split:
+        better = improve_orders(orders, d, max_moves, seg_max, radius, kicks, seed)
+    else:
+        better = improve_orders(orders, d, max_moves, seg_max, radius)
+        k = len(orders)
+        starts = local[[r * w + c for r, c in (p[0] for p in paths)]]
+        bound = math.ceil((cells.size - k) / k)  # no plan is shorter
+        if np.unique(starts).size == k and _plan_key(better, d)[0] > bound:
+            tour = nearest_order(d, int(starts[0]))
+            alt = improve_orders(split_tour(d, starts, tour), d, max_moves, seg_max, radius)
+            if _plan_key(alt, d) < _plan_key(better, d):
+                better = alt
+        if kicks:
+            better = improve_orders(better, d, max_moves, seg_max, radius, kicks, seed)
     out = [_walk(o, d, cells, w) for o in better]
     if max(len(p) - 1 for p in out) >= before:
         return [list(p) for p in paths]
     return out
+
+
+def _plan_key(orders: list[np.ndarray], d: np.ndarray) -> tuple[int, int]:
+    """(longest, sum of squared) walking costs of `orders` by the distances d."""
+    cost = np.array([int(d[o[:-1], o[1:]].sum()) for o in orders], dtype=np.int64)
+    return int(cost.max()), int((cost * cost).sum())
 
 
 def _walk(order: np.ndarray, d: np.ndarray, cells: np.ndarray, width: int) -> list[Cell]:

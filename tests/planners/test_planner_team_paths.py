@@ -205,3 +205,111 @@ def test_team_kicks_is_validated() -> None:
     cfg = EnvConfig(height=6, width=6, n_agents=2)
     with pytest.raises(ValueError, match="team_kicks"):
         DarpPlanner(cfg, team_kicks=-1)
+
+
+def _is_stretch(seg: list[int], tour: list[int]) -> bool:
+    """Whether seg is a contiguous stretch of the closed `tour`, either way round."""
+    if not seg:
+        return True
+    n = len(tour)
+    at = tour.index(seg[0])
+    fwd = [tour[(at + i) % n] for i in range(len(seg))]
+    back = [tour[(at - i) % n] for i in range(len(seg))]
+    return seg in (fwd, back)
+
+
+def test_split_tour_cuts_the_tour_into_one_stretch_per_agent() -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        free = _connected_free(rng)
+        _, d = tp.free_cell_distances(free)
+        n = len(d)
+        k = int(rng.integers(1, min(5, n) + 1))
+        starts = rng.choice(n, k, replace=False)
+        tour = rng.permutation(n) if rng.random() < 0.5 else tp.nearest_order(d, int(starts[0]))
+        orders = tp.split_tour(d, starts, tour)
+        assert [o.tolist() for o in orders] == [o.tolist() for o in tp.split_tour(d, starts, tour)]
+        assert [int(o[0]) for o in orders] == starts.tolist()
+        assert sorted(np.concatenate(orders).tolist()) == list(range(n))  # a partition
+        rest = [int(c) for c in tour if c not in set(starts.tolist())]
+        for o in orders:
+            assert _is_stretch(o[1:].tolist(), rest)
+        if k == 1:  # one agent: the whole tour, from its nearer end
+            assert len(orders[0]) == n
+
+
+def test_split_tour_errors() -> None:
+    _, d = tp.free_cell_distances(np.ones((2, 3), dtype=bool))
+    with pytest.raises(ValueError, match="distinct"):
+        tp.split_tour(d, np.array([1, 1]), np.arange(6))
+    with pytest.raises(ValueError, match="distinct"):
+        tp.split_tour(d, np.array([0, 6]), np.arange(6))
+    with pytest.raises(ValueError, match="each of the 6 cell ids once"):
+        tp.split_tour(d, np.array([0]), np.array([0, 1, 2, 3, 4, 4]))
+    with pytest.raises(ValueError, match="at least one start"):
+        tp.split_tour(d, np.array([], dtype=np.int64), np.arange(6))
+
+
+def _assert_valid_plan(static: np.ndarray, paths: list, out: list) -> None:
+    assert {c for p in out for c in p} == {(int(r), int(c)) for r, c in np.argwhere(~static)}
+    for before, path in zip(paths, out, strict=True):
+        assert path[0] == before[0]
+        assert all(not static[r, c] for r, c in path)
+        for (r0, c0), (r1, c1) in itertools.pairwise(path):
+            assert abs(r0 - r1) + abs(c0 - c1) == 1
+
+
+def test_split_plan_is_valid_deterministic_and_never_longer() -> None:
+    for static, paths in _random_plans(15, seed=4) + _room_plans(4, k=5):
+        plain = tp.improve_team_paths(static, paths)
+        out = tp.improve_team_paths(static, paths, split=True)
+        assert out == tp.improve_team_paths(static, paths, split=True)  # deterministic
+        assert max(len(p) for p in out) <= max(len(p) for p in plain)  # the better is kept
+        _assert_valid_plan(static, paths, out)
+
+
+def test_split_plan_wins_on_a_small_room_map() -> None:
+    # 16 x 16 floor of 4 x 4 rooms of 3 x 3 cells, 4 agents; the bound is 46 steps.
+    # Measured: 56 steps from the DARP plan's descent alone, 53 with the split plan
+    cfg = EnvConfig(layout=room_layout(rooms=4, room=3, seed=3), n_agents=4,
+                    n_static_obstacles=0, window=5)  # fmt: skip
+    static, paths = _plan(cfg, [7])
+    plain = tp.improve_team_paths(static, paths)
+    out = tp.improve_team_paths(static, paths, split=True)
+    assert max(len(p) for p in out) < max(len(p) for p in plain)
+    _assert_valid_plan(static, paths, out)
+    # with kicks: never longer than the DARP plan's descent (the kicks start elsewhere)
+    kicked = tp.improve_team_paths(static, paths, split=True, kicks=10)
+    assert max(len(p) for p in kicked) <= max(len(p) for p in out)
+    _assert_valid_plan(static, paths, kicked)
+
+
+def test_split_plan_is_skipped_when_the_plan_meets_the_bound(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # an open 6 x 6 grid, 2 agents in opposite corners: DARP's paths meet the bound (17)
+    cfg = EnvConfig(layout=("......",) * 6, n_agents=2, agent_starts=((0, 0), (5, 5)))
+    static, paths = _plan(cfg, [1])
+    assert max(len(p) - 1 for p in tp.improve_team_paths(static, paths)) == 17
+
+    def fail(*args: object, **kwargs: object) -> None:
+        raise AssertionError("split_tour ran")
+
+    monkeypatch.setattr(tp, "split_tour", fail)
+    assert tp.improve_team_paths(static, paths, split=True) == tp.improve_team_paths(static, paths)
+
+
+def test_darp_planner_uses_the_split_plan_by_default() -> None:
+    cfg = EnvConfig(layout=room_layout(rooms=4, room=3, seed=3), n_agents=4,
+                    n_static_obstacles=0, window=5)  # fmt: skip
+    static, paths = _plan(cfg, [7])
+    lengths = {}
+    for split in (True, False):
+        planner = make_planner("darp", cfg, team_split=split)
+        assert isinstance(planner, DarpPlanner) and planner.team_split is split
+        core = CoverageCore(cfg, 1)
+        planner.act(core.reset([7]), core.world)
+        lengths[split] = max(len(p) for p in planner.paths(0))
+        want = tp.improve_team_paths(static, paths, split=split)
+        assert planner.paths(0) == want
+    assert lengths[True] < lengths[False]
