@@ -55,12 +55,20 @@ def test_planner_options_are_checked_and_normalised() -> None:
         make_planner("frontier", EnvConfig(), spread_radius=1.5)
 
 
+def test_darp_team_split_must_be_a_bool() -> None:
+    with pytest.raises(ValueError, match="team_split must be true or false, got 1"):
+        make_planner("darp", EnvConfig(), team_split=1)
+    assert make_planner("darp", EnvConfig(), team_split=np.bool_(False)).team_split is False
+
+
 def test_planner_option_names_from_the_signatures() -> None:
     assert planner_option_names("darp") == (
         "iterations",
         "rebalance_rounds",
         "team_moves",
         "team_kicks",
+        "team_max_cells",
+        "team_split",
     )
     assert planner_option_names("frontier") == ("spread_radius", "spread_weight")
     assert planner_option_names("greedy") == planner_option_names("random") == ()
