@@ -59,13 +59,13 @@ maps above `max_cells` free cells are returned unchanged.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 from scipy.sparse import csgraph
 
 from covermarl.planners._distances import grid_graph
+from covermarl.planners.bounds import makespan_lower_bound
 from covermarl.planners.stc import nearest_order
 
 Cell = tuple[int, int]
@@ -550,7 +550,7 @@ def improve_team_paths(
         better = improve_orders(orders, d, max_moves, seg_max, radius)
         k = len(orders)
         starts = local[[r * w + c for r, c in (p[0] for p in paths)]]
-        bound = math.ceil((cells.size - k) / k)  # no plan is shorter
+        bound = makespan_lower_bound(cells.size, k)  # no plan is shorter
         if np.unique(starts).size == k and _plan_key(better, d)[0] > bound:
             tour = nearest_order(d, int(starts[0]))
             alt = improve_orders(split_tour(d, starts, tour), d, max_moves, seg_max, radius)
