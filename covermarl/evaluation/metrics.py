@@ -33,7 +33,7 @@ import numpy as np
 
 from covermarl.env.types import REWARD_TERMS
 from covermarl.evaluation.stats import mean_ci, mean_ci_columns, none_if_nan
-from covermarl.planners.bounds import makespan_lower_bound, map_lower_bound
+from covermarl.planners.bounds import UncoverableMapError, makespan_lower_bound, map_lower_bound
 
 THRESHOLDS = (90, 95, 100)
 """Coverage levels (%) whose makespan is reported as `steps_to_<X>`."""
@@ -180,10 +180,8 @@ def map_bound_steps(static: np.ndarray, starts: np.ndarray) -> int | None:
         return None
     try:
         return map_lower_bound(free, starts).steps
-    except ValueError as err:
-        if "unreachable" in str(err):
-            return None
-        raise
+    except UncoverableMapError:
+        return None
 
 
 def revisits(traj: Trajectory) -> int:

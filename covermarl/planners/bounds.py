@@ -48,8 +48,16 @@ from functools import lru_cache
 
 import networkx as nx
 import numpy as np
+from scipy.sparse import csgraph
+
+from covermarl.errors import CovermarlError
+from covermarl.planners._distances import grid_graph
 
 _EXACT_CELLS = 10  # components up to this size get the exact closed-walk length (2^10 states)
+
+
+class UncoverableMapError(CovermarlError, ValueError):
+    """Some free cell of the map is unreachable from every start: no plan covers it."""
 
 
 def makespan_lower_bound(free_cells: int, n_agents: int) -> int:
@@ -84,8 +92,8 @@ def map_lower_bound(free: np.ndarray, starts: np.ndarray) -> MakespanBound:
     """Makespan lower bounds for covering the True cells of `free` (H,W) bool from `starts`
     (k,2) int (row, col) cells, one per agent.
 
-    Raises ValueError for a start off the free cells, two agents on one start cell, or a
-    free cell that no start can reach (no plan covers it).
+    Raises ValueError for a start off the free cells or two agents on one start cell, and
+    `UncoverableMapError` (a ValueError) for a free cell that no start can reach.
     """
     free = np.asarray(free, dtype=bool)
     starts = np.asarray(starts, dtype=np.int64).reshape(-1, 2)
@@ -104,9 +112,11 @@ def map_lower_bound(free: np.ndarray, starts: np.ndarray) -> MakespanBound:
     if len(set(flat_starts.tolist())) != k:
         raise ValueError(f"starts must be distinct cells, got {starts.tolist()}")
     n_free = int(free.sum())
-    dist = _start_distances(free, starts)
+    dist = _start_distances(free, flat_starts)
     if (dist[free] < 0).any():
-        raise ValueError("some free cells are unreachable from every start: no plan covers them")
+        raise UncoverableMapError(
+            "some free cells are unreachable from every start: no plan covers them"
+        )
     count = makespan_lower_bound(n_free, k)
     n_at = np.bincount(dist[free])  # cells at distance t from the nearest start
     n_ge = np.cumsum(n_at[::-1])[::-1]  # N_t
@@ -136,35 +146,21 @@ def _colour_bound(free: np.ndarray, starts: np.ndarray, t: int) -> int:
         t += 1
 
 
-def _start_distances(free: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """(H,W) int64 BFS distance of each cell to the nearest start over `free`; -1 where none."""
-    dist = np.full(free.shape, -1, dtype=np.int64)
-    front = np.zeros(free.shape, dtype=bool)
-    front[starts[:, 0], starts[:, 1]] = True
-    t = 0
-    while front.any():
-        dist[front] = t
-        grow = np.zeros_like(front)
-        grow[1:] |= front[:-1]
-        grow[:-1] |= front[1:]
-        grow[:, 1:] |= front[:, :-1]
-        grow[:, :-1] |= front[:, 1:]
-        front = grow & free & (dist < 0)
-        t += 1
-    return dist
+def _start_distances(free: np.ndarray, flat_starts: np.ndarray) -> np.ndarray:
+    """(H,W) int64 BFS distance of each cell to the nearest start over `free`; -1 where none
+    (one multi-source search: scipy's `min_only`)."""
+    d = csgraph.dijkstra(
+        grid_graph(free), directed=False, unweighted=True, indices=flat_starts, min_only=True
+    )
+    return np.where(np.isinf(d), -1, d).astype(np.int64).reshape(free.shape)
 
 
 def _grid_nx(free: np.ndarray) -> nx.Graph:
-    """The 4-neighbour graph of the free cells, nodes = flat indices."""
-    w = free.shape[1]
-    idx = np.arange(free.size).reshape(free.shape)
-    right = free[:, :-1] & free[:, 1:]
-    down = free[:-1, :] & free[1:, :]
+    """The 4-neighbour graph of the free cells (`_distances.grid_graph`), nodes = flat indices."""
+    edges = grid_graph(free).tocoo()
     g = nx.Graph()
     g.add_nodes_from(np.flatnonzero(free.ravel()).tolist())
-    g.add_edges_from(zip(idx[:, :-1][right].tolist(), idx[:, 1:][right].tolist(), strict=True))
-    g.add_edges_from(zip(idx[:-1, :][down].tolist(), idx[1:, :][down].tolist(), strict=True))
-    g.graph["width"] = w
+    g.add_edges_from(zip(edges.row.tolist(), edges.col.tolist(), strict=True))
     return g
 
 

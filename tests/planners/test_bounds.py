@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from covermarl.planners.bounds import makespan_lower_bound, map_lower_bound
+from covermarl.planners.bounds import UncoverableMapError, makespan_lower_bound, map_lower_bound
 
 
 def _grid(rows: list[str]) -> np.ndarray:
@@ -136,6 +136,11 @@ def test_bad_input_names_the_problem(starts: list[tuple[int, int]], match: str) 
     free = _grid([".#.", ".#."])
     with pytest.raises(ValueError, match=match):
         map_lower_bound(free, np.array(starts))
+
+
+def test_unreachable_cells_raise_their_own_error() -> None:
+    with pytest.raises(UncoverableMapError, match="unreachable from every start"):
+        map_lower_bound(_grid([".#.", ".#."]), np.array([(0, 0)]))
 
 
 def test_no_start_is_an_error() -> None:
