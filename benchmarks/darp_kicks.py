@@ -4,14 +4,9 @@ planners`, same episodes, one table.
 
     python benchmarks/darp_kicks.py --maps rooms,blocks --kicks 0,40 --split 0,1 --episodes 50
 
-<<<<<<< HEAD
-`covermarl bench planners --planner-option darp.team_kicks=K` runs one K per command; this
-script passes each `--kicks` value to `DarpPlanner` (`bench_map(..., options=)`) and puts them
-in one table, with the bench's episodes and row figures.
-=======
-`covermarl bench planners` builds every planner with its defaults; this script passes each
-`--kicks` and `--split` value to `DarpPlanner` and reuses the bench's episodes and row figures.
->>>>>>> h4-split
+`covermarl bench planners --planner-option darp.team_kicks=K` runs one setting per command;
+this script passes each `--kicks` and `--split` value to `DarpPlanner` (`bench_map(...,
+options=)`) and puts them in one table, with the bench's episodes and row figures.
 """
 
 from __future__ import annotations
